@@ -1,0 +1,971 @@
+//! The voxel map: chunk storage, ray integration, the robot-centric local map and queries.
+
+use std::sync::Arc;
+
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use rustc_hash::FxHashMap;
+use serde::{Deserialize, Serialize};
+
+use crate::VoxelKey;
+use crate::chunk::{CHUNK_VOXELS, Chunk, MeanEntry, initial_cov};
+use crate::config::{VoxMapConfig, logit};
+use crate::error::{Result, VoxMapError};
+use crate::key::ChunkKey;
+use crate::ndt;
+use crate::voxel::{FeatureMatrix, FeatureSet, Voxel};
+use crate::walk::walk_segment;
+
+/// One lidar return as a ray from the sensor origin to the measured point.
+///
+/// # Frames
+/// `origin` and `end` in the world frame, metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Ray {
+    /// Sensor origin at the time of the return.
+    pub origin: Point3<f64>,
+    /// The measured point.
+    pub end: Point3<f64>,
+    /// Return intensity (sensor units).
+    pub intensity: f32,
+    /// 1 for a first (primary) return, 2 for a secondary return.
+    pub return_number: u8,
+}
+
+impl Ray {
+    /// A first return.
+    pub fn new(origin: Point3<f64>, end: Point3<f64>, intensity: f32) -> Self {
+        Self {
+            origin,
+            end,
+            intensity,
+            return_number: 1,
+        }
+    }
+}
+
+/// What one call of [`VoxelMap::integrate`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct IntegrationStats {
+    /// Rays given.
+    pub rays: usize,
+    /// First returns integrated (free space and, unless truncated, a hit).
+    pub integrated: usize,
+    /// First returns longer than `max_range`, integrated as free space only.
+    pub truncated: usize,
+    /// Secondary returns added to the secondary layer.
+    pub secondary: usize,
+    /// Secondary returns beyond `max_range`, ignored.
+    pub secondary_out_of_range: usize,
+    /// Rays with a non-finite coordinate or intensity, or a coordinate beyond the key range.
+    pub skipped_non_finite: usize,
+    /// Rays whose end equals their origin.
+    pub skipped_zero_length: usize,
+    /// Rays whose return number is neither 1 nor 2.
+    pub skipped_bad_return_number: usize,
+    /// Voxel updates applied (misses + hits + secondary samples).
+    pub voxel_updates: u64,
+}
+
+impl IntegrationStats {
+    /// Rays skipped as bad samples.
+    pub fn skipped(&self) -> usize {
+        self.skipped_non_finite + self.skipped_zero_length + self.skipped_bad_return_number
+    }
+
+    fn add(&mut self, o: &IntegrationStats) {
+        self.rays += o.rays;
+        self.integrated += o.integrated;
+        self.truncated += o.truncated;
+        self.secondary += o.secondary;
+        self.secondary_out_of_range += o.secondary_out_of_range;
+        self.skipped_non_finite += o.skipped_non_finite;
+        self.skipped_zero_length += o.skipped_zero_length;
+        self.skipped_bad_return_number += o.skipped_bad_return_number;
+        self.voxel_updates += o.voxel_updates;
+    }
+}
+
+/// Memory held by a map.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MemoryReport {
+    /// Allocated chunks.
+    pub chunks: usize,
+    /// Voxels holding a measurement.
+    pub voxels: usize,
+    /// Bytes held by voxel layers and the chunk index.
+    pub bytes: usize,
+    /// Layer bytes per voxel (see [`LayerConfig`](crate::LayerConfig)).
+    pub bytes_per_voxel: usize,
+}
+
+/// Constants of the sensor model, precomputed from the configuration.
+#[derive(Clone, Copy, Debug)]
+struct Params {
+    res: f64,
+    inv_res: f64,
+    max_range: f64,
+    hit: f32,
+    miss: f32,
+    min_l: f32,
+    max_l: f32,
+    eta: f64,
+    inv_sigma2: f64,
+    threshold: u32,
+    reinit_l: f32,
+    reinit_n: u32,
+    init_sqrt: f32,
+    init_int_var: f32,
+    ndt: bool,
+    tm: bool,
+    mean: bool,
+    intensity: bool,
+    secondary: bool,
+}
+
+impl Params {
+    fn new(c: &VoxMapConfig) -> Self {
+        Self {
+            res: c.resolution,
+            inv_res: 1.0 / c.resolution,
+            max_range: c.max_range,
+            hit: logit(c.occupancy.hit_probability as f64) as f32,
+            miss: logit(c.occupancy.miss_probability as f64) as f32,
+            min_l: c.occupancy.min_log_odds,
+            max_l: c.occupancy.max_log_odds,
+            eta: c.ndt.eta(),
+            inv_sigma2: 1.0 / (c.ndt.sensor_noise * c.ndt.sensor_noise),
+            threshold: c.ndt.sample_threshold,
+            reinit_l: logit(c.ndt.reinitialise_probability as f64) as f32,
+            reinit_n: c.ndt.reinitialise_sample_count,
+            init_sqrt: (c.ndt.initial_sqrt_fraction * c.resolution) as f32,
+            init_int_var: c.ndt.initial_intensity_variance,
+            ndt: c.layers.ndt,
+            tm: c.layers.ndt_tm,
+            mean: c.layers.mean(),
+            intensity: c.layers.intensity,
+            secondary: c.layers.secondary,
+        }
+    }
+}
+
+/// Inclusive chunk-key bounds of a local map.
+pub(crate) type ChunkBounds = Option<(ChunkKey, ChunkKey)>;
+
+/// Kind of one voxel update.
+const KIND_MISS: u64 = 0;
+const KIND_HIT: u64 = 1;
+const KIND_SECONDARY: u64 = 2;
+
+/// How one valid ray is integrated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum RayPlan {
+    /// Free space from the origin up to `end` (exclusive), then a hit at `end`.
+    Full,
+    /// Free space from the origin up to and including the voxel of `end` (truncated at max range).
+    Truncated(Point3<f64>),
+    /// A secondary sample at the ray end with this range.
+    Secondary(f32),
+    Skip,
+}
+
+/// A sparse, chunked, probabilistic multi-layer voxel map (OHM semantics).
+///
+/// Voxels are stored in chunks of 8×8×8 keyed by chunk coordinate; only chunks a ray touched
+/// exist. With `local_half_extents` set, the map is robot-centric: after
+/// [`set_center`](Self::set_center), chunks wholly outside the bounds (rounded out to chunk
+/// boundaries) are released and updates outside them are dropped, so memory is bounded for
+/// any mission length.
+///
+/// # Examples
+/// ```
+/// use voxmap::{Ray, VoxMapConfig, VoxelMap, na::Point3};
+/// let mut map = VoxelMap::new(VoxMapConfig::default()).unwrap();
+/// let rays: Vec<Ray> = (0..100)
+///     .map(|i| Ray::new(Point3::new(0.0, 0.0, 0.5), Point3::new(3.0, -1.0 + 0.02 * i as f64, 0.05), 40.0))
+///     .collect();
+/// let stats = map.integrate(&rays);
+/// assert_eq!(stats.integrated, 100);
+/// let wall = map.voxel_at(&Point3::new(3.0, 0.0, 0.05)).unwrap();
+/// assert!(wall.log_odds > 0.0 && wall.sample_count > 0);
+/// let free = map.voxel_at(&Point3::new(1.5, -0.25, 0.27)).unwrap();
+/// assert!(free.log_odds < 0.0);
+/// ```
+#[derive(Debug)]
+pub struct VoxelMap {
+    config: VoxMapConfig,
+    params: Params,
+    chunks: Vec<Chunk>,
+    chunk_keys: Vec<ChunkKey>,
+    index: FxHashMap<ChunkKey, usize>,
+    /// Inclusive chunk-key bounds of the local map, once a centre is set.
+    bounds: Option<(ChunkKey, ChunkKey)>,
+    center: Option<Point3<f64>>,
+    pool: Option<Arc<rayon::ThreadPool>>,
+}
+
+impl Clone for VoxelMap {
+    fn clone(&self) -> Self {
+        Self {
+            config: self.config.clone(),
+            params: self.params,
+            chunks: self.chunks.clone(),
+            chunk_keys: self.chunk_keys.clone(),
+            index: self.index.clone(),
+            bounds: self.bounds,
+            center: self.center,
+            pool: self.pool.clone(),
+        }
+    }
+}
+
+impl VoxelMap {
+    /// An empty map.
+    ///
+    /// # Errors
+    /// [`VoxMapError::InvalidConfig`] if the configuration does not validate.
+    pub fn new(config: VoxMapConfig) -> Result<Self> {
+        config.validate()?;
+        let pool = if config.threads > 0 {
+            Some(Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(config.threads)
+                    .build()
+                    .map_err(|e| VoxMapError::InvalidConfig {
+                        field: "threads",
+                        value: format!("{} ({e})", config.threads),
+                        reason: "the thread pool could not be built",
+                    })?,
+            ))
+        } else {
+            None
+        };
+        Ok(Self {
+            params: Params::new(&config),
+            config,
+            chunks: Vec::new(),
+            chunk_keys: Vec::new(),
+            index: FxHashMap::default(),
+            bounds: None,
+            center: None,
+            pool,
+        })
+    }
+
+    /// The configuration the map was built with.
+    pub fn config(&self) -> &VoxMapConfig {
+        &self.config
+    }
+
+    /// Voxel edge length, metres.
+    pub fn resolution(&self) -> f64 {
+        self.config.resolution
+    }
+
+    /// The key of the voxel containing world point `p`.
+    ///
+    /// # Frames
+    /// `p` in the world frame, metres.
+    pub fn key_of(&self, p: &Point3<f64>) -> VoxelKey {
+        VoxelKey::from_point(p, self.config.resolution)
+    }
+
+    /// The world centre of the voxel `key`.
+    pub fn center_of(&self, key: VoxelKey) -> Point3<f64> {
+        key.center(self.config.resolution)
+    }
+
+    /// The local-map centre, if one was set.
+    pub fn center(&self) -> Option<Point3<f64>> {
+        self.center
+    }
+
+    /// Threads `integrate` uses.
+    pub fn threads(&self) -> usize {
+        match &self.pool {
+            Some(p) => p.current_num_threads(),
+            None => rayon::current_num_threads(),
+        }
+    }
+
+    /// Integrates a batch of rays, in order.
+    ///
+    /// For a first return, every voxel from the origin's up to (excluding) the end voxel gets a
+    /// miss and the end voxel a hit; a ray longer than `max_range` is cut there and counts as
+    /// free space only. A secondary return (return number 2) adds a sample to the secondary
+    /// layer of its end voxel, with its range behind the first return that precedes it in the
+    /// batch (same origin), or behind the origin if there is none. Bad samples are skipped and
+    /// counted. The result is bit-identical for any thread count.
+    pub fn integrate(&mut self, rays: &[Ray]) -> IntegrationStats {
+        let threads = self.threads();
+        if threads <= 1 || rays.len() < 4096 {
+            return self.integrate_sequential(rays);
+        }
+        match self.pool.clone() {
+            Some(pool) => pool.install(|| self.integrate_parallel(rays, threads)),
+            None => self.integrate_parallel(rays, threads),
+        }
+    }
+}
+
+fn plan_ray(params: &Params, rays: &[Ray], i: usize, stats: &mut IntegrationStats) -> RayPlan {
+    let r = &rays[i];
+    let lim = 1e9 * params.res;
+    let ok = |p: &Point3<f64>| p.iter().all(|c| c.is_finite() && c.abs() < lim);
+    if !ok(&r.origin) || !ok(&r.end) || !r.intensity.is_finite() {
+        stats.skipped_non_finite += 1;
+        return RayPlan::Skip;
+    }
+    let d = r.end - r.origin;
+    let len = d.norm();
+    if len.is_nan() || len <= 1e-9 {
+        stats.skipped_zero_length += 1;
+        return RayPlan::Skip;
+    }
+    match r.return_number {
+        1 => {
+            stats.integrated += 1;
+            if len > params.max_range {
+                stats.truncated += 1;
+                RayPlan::Truncated(r.origin + d * (params.max_range / len))
+            } else {
+                RayPlan::Full
+            }
+        }
+        2 => {
+            if len > params.max_range {
+                stats.secondary_out_of_range += 1;
+                return RayPlan::Skip;
+            }
+            if !params.secondary {
+                return RayPlan::Skip;
+            }
+            stats.secondary += 1;
+            let range = match i.checked_sub(1).map(|j| &rays[j]) {
+                Some(p) if p.return_number == 1 && p.origin == r.origin => (r.end - p.end).norm(),
+                _ => len,
+            };
+            RayPlan::Secondary(range as f32)
+        }
+        _ => {
+            stats.skipped_bad_return_number += 1;
+            RayPlan::Skip
+        }
+    }
+}
+
+#[inline]
+fn chunk_in_bounds(bounds: &Option<(ChunkKey, ChunkKey)>, c: ChunkKey) -> bool {
+    match bounds {
+        None => true,
+        Some((lo, hi)) => {
+            c.x >= lo.x && c.x <= hi.x && c.y >= lo.y && c.y <= hi.y && c.z >= lo.z && c.z <= hi.z
+        }
+    }
+}
+
+/// Visits the voxel updates of one planned ray: `(key, kind)` in order.
+#[inline]
+fn for_each_update(params: &Params, ray: &Ray, plan: RayPlan, mut f: impl FnMut(VoxelKey, u64)) {
+    let inv = params.inv_res;
+    match plan {
+        RayPlan::Full => {
+            walk_segment(&ray.origin, &ray.end, inv, |k| f(k, KIND_MISS));
+            f(VoxelKey::from_point(&ray.end, params.res), KIND_HIT);
+        }
+        RayPlan::Truncated(end) => {
+            walk_segment(&ray.origin, &end, inv, |k| f(k, KIND_MISS));
+            f(VoxelKey::from_point(&end, params.res), KIND_MISS);
+        }
+        RayPlan::Secondary(_) => f(VoxelKey::from_point(&ray.end, params.res), KIND_SECONDARY),
+        RayPlan::Skip => {}
+    }
+}
+
+impl VoxelMap {
+    fn in_bounds(&self, c: ChunkKey) -> bool {
+        chunk_in_bounds(&self.bounds, c)
+    }
+
+    fn chunk_index_or_insert(&mut self, c: ChunkKey) -> usize {
+        if let Some(&i) = self.index.get(&c) {
+            return i;
+        }
+        let i = self.chunks.len();
+        self.chunks
+            .push(Chunk::new(&self.config.layers, self.params.init_sqrt));
+        self.chunk_keys.push(c);
+        self.index.insert(c, i);
+        i
+    }
+
+    fn integrate_sequential(&mut self, rays: &[Ray]) -> IntegrationStats {
+        let mut stats = IntegrationStats {
+            rays: rays.len(),
+            ..Default::default()
+        };
+        let params = self.params;
+        let layers = self.config.layers;
+        let Self {
+            chunks,
+            chunk_keys,
+            index,
+            bounds,
+            ..
+        } = self;
+        let mut updates = 0u64;
+        for i in 0..rays.len() {
+            let plan = plan_ray(&params, rays, i, &mut stats);
+            if plan == RayPlan::Skip {
+                continue;
+            }
+            let ray = &rays[i];
+            let mut cur_chunk: Option<ChunkKey> = None;
+            let mut cur_idx = usize::MAX;
+            for_each_update(&params, ray, plan, |k, kind| {
+                let ck = k.chunk();
+                if cur_chunk != Some(ck) {
+                    cur_chunk = Some(ck);
+                    cur_idx = if chunk_in_bounds(bounds, ck) {
+                        *index.entry(ck).or_insert_with(|| {
+                            chunks.push(Chunk::new(&layers, params.init_sqrt));
+                            chunk_keys.push(ck);
+                            chunks.len() - 1
+                        })
+                    } else {
+                        usize::MAX
+                    };
+                }
+                if cur_idx != usize::MAX {
+                    updates += 1;
+                    apply(&params, &mut chunks[cur_idx], k, kind, ray, plan);
+                }
+            });
+        }
+        stats.voxel_updates = updates;
+        stats
+    }
+
+    fn integrate_parallel(&mut self, rays: &[Ray], threads: usize) -> IntegrationStats {
+        let slice_len = rays.len().div_ceil(threads * 2).max(1);
+        let this = &*self;
+        // Phase 1: walk every ray once, bucketing its updates by chunk, in ray order per slice.
+        type Buckets = FxHashMap<ChunkKey, Vec<u64>>;
+        let parts: Vec<(IntegrationStats, Buckets)> = (0..rays.len().div_ceil(slice_len))
+            .into_par_iter()
+            .map(|s| {
+                let lo = s * slice_len;
+                let hi = (lo + slice_len).min(rays.len());
+                let mut stats = IntegrationStats {
+                    rays: hi - lo,
+                    ..Default::default()
+                };
+                let mut buckets: Buckets = FxHashMap::default();
+                let mut cur: Option<(ChunkKey, bool)> = None;
+                let mut list: Vec<u64> = Vec::new();
+                let mut list_key = None;
+                for i in lo..hi {
+                    let plan = plan_ray(&this.params, rays, i, &mut stats);
+                    if plan == RayPlan::Skip {
+                        continue;
+                    }
+                    for_each_update(&this.params, &rays[i], plan, |k, kind| {
+                        let ck = k.chunk();
+                        let inside = match cur {
+                            Some((c, b)) if c == ck => b,
+                            _ => {
+                                let b = this.in_bounds(ck);
+                                cur = Some((ck, b));
+                                b
+                            }
+                        };
+                        if !inside {
+                            return;
+                        }
+                        if list_key != Some(ck) {
+                            if let Some(old) = list_key {
+                                buckets.entry(old).or_default().append(&mut list);
+                            }
+                            list_key = Some(ck);
+                        }
+                        list.push(((i as u64) << 16) | ((k.index_in_chunk() as u64) << 2) | kind);
+                    });
+                }
+                if let Some(old) = list_key {
+                    buckets.entry(old).or_default().append(&mut list);
+                }
+                (stats, buckets)
+            })
+            .collect();
+        // Phase 2: allocate chunks (sorted, so the arena layout is deterministic), then apply
+        // each chunk's updates in slice order = ray order, chunks in parallel.
+        let mut keys: Vec<ChunkKey> = parts.iter().flat_map(|(_, b)| b.keys().copied()).collect();
+        keys.sort_unstable();
+        keys.dedup();
+        let mut work: Vec<(usize, ChunkKey)> = keys
+            .iter()
+            .map(|&k| (self.chunk_index_or_insert(k), k))
+            .collect();
+        work.sort_unstable();
+        let mut stats = IntegrationStats::default();
+        for (s, _) in &parts {
+            stats.add(s);
+        }
+        let params = self.params;
+        let mut slots: Vec<Option<&mut Chunk>> = self.chunks.iter_mut().map(Some).collect();
+        let jobs: Vec<(&mut Chunk, ChunkKey)> = work
+            .iter()
+            .filter_map(|&(i, k)| slots[i].take().map(|c| (c, k)))
+            .collect();
+        let updates: u64 = jobs
+            .into_par_iter()
+            .map(|(chunk, ck)| {
+                let mut n = 0u64;
+                for (_, b) in &parts {
+                    let Some(list) = b.get(&ck) else { continue };
+                    for &e in list {
+                        let i = (e >> 16) as usize;
+                        let local = ((e >> 2) & 0x3fff) as usize;
+                        let kind = e & 3;
+                        let r = &rays[i];
+                        let plan = match kind {
+                            KIND_SECONDARY => {
+                                let range = match i.checked_sub(1).map(|j| &rays[j]) {
+                                    Some(p) if p.return_number == 1 && p.origin == r.origin => {
+                                        (r.end - p.end).norm()
+                                    }
+                                    _ => (r.end - r.origin).norm(),
+                                };
+                                RayPlan::Secondary(range as f32)
+                            }
+                            _ => RayPlan::Full,
+                        };
+                        apply(&params, chunk, ck.voxel(local), kind, r, plan);
+                        n += 1;
+                    }
+                }
+                n
+            })
+            .sum();
+        stats.voxel_updates = updates;
+        stats
+    }
+
+    /// Sets the robot-centric local-map centre and releases every chunk wholly outside the
+    /// bounds. Returns the number of chunks released. Does nothing but record the centre when
+    /// the map is unbounded (`local_half_extents = None`).
+    ///
+    /// # Frames
+    /// `center` in the world frame, metres.
+    pub fn set_center(&mut self, center: &Point3<f64>) -> usize {
+        self.center = Some(*center);
+        let Some(h) = self.config.local_half_extents else {
+            return 0;
+        };
+        let res = self.config.resolution;
+        let lo = VoxelKey::from_point(&(center - Vector3::from(h)), res).chunk();
+        let hi = VoxelKey::from_point(&(center + Vector3::from(h)), res).chunk();
+        self.bounds = Some((lo, hi));
+        let mut released = 0;
+        let mut i = 0;
+        while i < self.chunks.len() {
+            if self.in_bounds(self.chunk_keys[i]) {
+                i += 1;
+                continue;
+            }
+            let key = self.chunk_keys[i];
+            self.index.remove(&key);
+            self.chunks.swap_remove(i);
+            self.chunk_keys.swap_remove(i);
+            if i < self.chunks.len() {
+                self.index.insert(self.chunk_keys[i], i);
+            }
+            released += 1;
+        }
+        released
+    }
+
+    /// Removes every voxel (the local-map centre is kept).
+    pub fn clear(&mut self) {
+        self.chunks.clear();
+        self.chunk_keys.clear();
+        self.index.clear();
+    }
+
+    /// Memory held: chunks, voxels with data, bytes.
+    pub fn memory(&self) -> MemoryReport {
+        let voxels = self
+            .chunks
+            .iter()
+            .map(|c| (0..CHUNK_VOXELS).filter(|&i| c.has_data(i)).count())
+            .sum();
+        let layer_bytes: usize = self.chunks.iter().map(Chunk::bytes).sum();
+        let index_bytes = self.index.capacity() * (std::mem::size_of::<(ChunkKey, usize)>() + 1)
+            + self.chunk_keys.capacity() * std::mem::size_of::<ChunkKey>()
+            + self.chunks.capacity() * std::mem::size_of::<Chunk>();
+        MemoryReport {
+            chunks: self.chunks.len(),
+            voxels,
+            bytes: layer_bytes + index_bytes,
+            bytes_per_voxel: self.config.layers.bytes_per_voxel(),
+        }
+    }
+
+    /// Number of voxels holding a measurement.
+    pub fn len(&self) -> usize {
+        self.memory().voxels
+    }
+
+    /// Whether no voxel holds a measurement.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn decode(&self, chunk: &Chunk, i: usize, key: VoxelKey) -> Voxel {
+        let res = self.config.resolution;
+        let mut v = Voxel::unobserved(key.center(res));
+        let occ = chunk.occupancy[i];
+        if !occ.is_nan() {
+            v.observed = true;
+            v.log_odds = occ;
+        }
+        if let Some(m) = chunk.mean.get(i) {
+            v.sample_count = m.count as u32;
+            if m.count > 0 {
+                v.mean = decode_mean(m, key.min_corner(res), res);
+                if let Some(s) = chunk.cov_sqrt.get(i) {
+                    v.cov_sqrt = *s;
+                }
+                if let Some(it) = chunk.intensity.get(i) {
+                    v.intensity_mean = it[0];
+                    v.intensity_variance = it[1];
+                }
+            }
+        }
+        if let Some(hm) = chunk.hit_miss.get(i) {
+            v.hit_count = hm[0];
+            v.miss_count = hm[1];
+        }
+        if let Some(s) = chunk.secondary.get(i)
+            && s.count > 0
+        {
+            v.secondary_count = s.count;
+            v.secondary_range_mean = s.range_mean;
+            v.secondary_range_std = (s.range_m2 / s.count as f32).max(0.0).sqrt();
+        }
+        v
+    }
+
+    /// The voxel `key`, if it holds a measurement.
+    pub fn voxel(&self, key: VoxelKey) -> Option<Voxel> {
+        let &ci = self.index.get(&key.chunk())?;
+        let chunk = &self.chunks[ci];
+        let i = key.index_in_chunk();
+        chunk.has_data(i).then(|| self.decode(chunk, i, key))
+    }
+
+    /// The voxel containing world point `p`, if it holds a measurement.
+    ///
+    /// # Frames
+    /// `p` in the world frame, metres.
+    pub fn voxel_at(&self, p: &Point3<f64>) -> Option<Voxel> {
+        self.voxel(self.key_of(p))
+    }
+
+    /// Every voxel holding a measurement whose key lies in `[lo, hi]` (inclusive), sorted by key.
+    pub fn voxels_in_key_range(&self, lo: VoxelKey, hi: VoxelKey) -> Vec<(VoxelKey, Voxel)> {
+        let (clo, chi) = (lo.chunk(), hi.chunk());
+        let span = |a: i32, b: i32| (b as i64 - a as i64 + 1).max(0) as u64;
+        let range_chunks = span(clo.x, chi.x)
+            .saturating_mul(span(clo.y, chi.y))
+            .saturating_mul(span(clo.z, chi.z));
+        let mut chunk_ids: Vec<(ChunkKey, usize)> = if range_chunks <= self.chunks.len() as u64 {
+            let mut v = Vec::new();
+            for x in clo.x..=chi.x {
+                for y in clo.y..=chi.y {
+                    for z in clo.z..=chi.z {
+                        let c = ChunkKey { x, y, z };
+                        if let Some(&i) = self.index.get(&c) {
+                            v.push((c, i));
+                        }
+                    }
+                }
+            }
+            v
+        } else {
+            self.chunk_keys
+                .iter()
+                .enumerate()
+                .filter(|(_, c)| {
+                    c.x >= clo.x
+                        && c.x <= chi.x
+                        && c.y >= clo.y
+                        && c.y <= chi.y
+                        && c.z >= clo.z
+                        && c.z <= chi.z
+                })
+                .map(|(i, c)| (*c, i))
+                .collect()
+        };
+        chunk_ids.sort_unstable();
+        let mut out = Vec::new();
+        for (ck, ci) in chunk_ids {
+            let chunk = &self.chunks[ci];
+            for i in 0..CHUNK_VOXELS {
+                if !chunk.has_data(i) {
+                    continue;
+                }
+                let k = ck.voxel(i);
+                if k.x >= lo.x
+                    && k.x <= hi.x
+                    && k.y >= lo.y
+                    && k.y <= hi.y
+                    && k.z >= lo.z
+                    && k.z <= hi.z
+                {
+                    out.push((k, self.decode(chunk, i, k)));
+                }
+            }
+        }
+        out.sort_unstable_by_key(|(k, _)| *k);
+        out
+    }
+
+    /// Every voxel holding a measurement that contains a point of the box `[min, max]`, sorted by key.
+    ///
+    /// # Frames
+    /// World frame, metres.
+    pub fn voxels_in_aabb(&self, min: &Point3<f64>, max: &Point3<f64>) -> Vec<(VoxelKey, Voxel)> {
+        if !(min.iter().chain(max.iter()).all(|v| v.is_finite()))
+            || min.iter().zip(max.iter()).any(|(a, b)| a > b)
+        {
+            return Vec::new();
+        }
+        self.voxels_in_key_range(self.key_of(min), self.key_of(max))
+    }
+
+    /// Every voxel holding a measurement whose centre lies in the vertical cylinder around
+    /// `center`: horizontal distance ≤ `radius`, and `center.z + z_min ≤ z ≤ center.z + z_max`.
+    /// Sorted by key.
+    ///
+    /// # Frames
+    /// World frame, metres; `z_min`, `z_max` relative to `center.z`.
+    pub fn voxels_in_cylinder(
+        &self,
+        center: &Point3<f64>,
+        radius: f64,
+        z_min: f64,
+        z_max: f64,
+    ) -> Vec<(VoxelKey, Voxel)> {
+        let res = self.config.resolution;
+        let min = Point3::new(center.x - radius, center.y - radius, center.z + z_min);
+        let max = Point3::new(center.x + radius, center.y + radius, center.z + z_max);
+        let mut v = self.voxels_in_aabb(&min, &max);
+        v.retain(|(k, _)| {
+            let c = k.center(res);
+            let (dx, dy) = (c.x - center.x, c.y - center.y);
+            dx * dx + dy * dy <= radius * radius
+                && c.z >= center.z + z_min
+                && c.z <= center.z + z_max
+        });
+        v
+    }
+
+    /// Every voxel holding a measurement, sorted by key.
+    pub fn voxels(&self) -> Vec<(VoxelKey, Voxel)> {
+        let mut out = Vec::new();
+        for (ci, chunk) in self.chunks.iter().enumerate() {
+            let ck = self.chunk_keys[ci];
+            for i in 0..CHUNK_VOXELS {
+                if chunk.has_data(i) {
+                    let k = ck.voxel(i);
+                    out.push((k, self.decode(chunk, i, k)));
+                }
+            }
+        }
+        out.sort_unstable_by_key(|(k, _)| *k);
+        out
+    }
+
+    /// The features of `set` for every voxel in the box `[min, max]`, as integer voxel
+    /// coordinates and a row-major matrix, sorted by key.
+    ///
+    /// # Frames
+    /// World frame, metres.
+    pub fn export_features(
+        &self,
+        min: &Point3<f64>,
+        max: &Point3<f64>,
+        set: &FeatureSet,
+    ) -> FeatureMatrix {
+        let v = self.voxels_in_aabb(min, max);
+        FeatureMatrix::from_voxels(v.iter().map(|(k, v)| (k, v)), set)
+    }
+
+    pub(crate) fn raw_parts(&self) -> (Vec<(ChunkKey, &Chunk)>, ChunkBounds) {
+        let mut v: Vec<(ChunkKey, &Chunk)> = self
+            .chunk_keys
+            .iter()
+            .copied()
+            .zip(self.chunks.iter())
+            .collect();
+        v.sort_unstable_by_key(|(k, _)| *k);
+        (v, self.bounds)
+    }
+
+    pub(crate) fn from_raw_parts(
+        config: VoxMapConfig,
+        chunks: Vec<(ChunkKey, Chunk)>,
+        bounds: Option<(ChunkKey, ChunkKey)>,
+        center: Option<Point3<f64>>,
+    ) -> Result<Self> {
+        let mut map = Self::new(config)?;
+        for (k, c) in chunks {
+            let i = map.chunks.len();
+            map.chunks.push(c);
+            map.chunk_keys.push(k);
+            map.index.insert(k, i);
+        }
+        map.bounds = bounds;
+        map.center = center;
+        Ok(map)
+    }
+}
+
+#[inline]
+fn decode_mean(m: &MeanEntry, corner: Point3<f64>, res: f64) -> Point3<f64> {
+    let s = res / 65535.0;
+    Point3::new(
+        corner.x + m.offset[0] as f64 * s,
+        corner.y + m.offset[1] as f64 * s,
+        corner.z + m.offset[2] as f64 * s,
+    )
+}
+
+#[inline]
+fn encode_mean(p: &Vector3<f64>, corner: Point3<f64>, res: f64) -> [u16; 3] {
+    let q = |v: f64, c: f64| (((v - c) / res).clamp(0.0, 1.0) * 65535.0).round() as u16;
+    [q(p.x, corner.x), q(p.y, corner.y), q(p.z, corner.z)]
+}
+
+#[inline]
+fn clamp_add(occ: f32, delta: f32, p: &Params) -> f32 {
+    let base = if occ.is_nan() { 0.0 } else { occ };
+    (base + delta).clamp(p.min_l, p.max_l)
+}
+
+/// Applies one voxel update. The same function serves the sequential and the parallel paths,
+/// which is what makes them bit-identical.
+#[inline]
+fn apply(p: &Params, chunk: &mut Chunk, key: VoxelKey, kind: u64, ray: &Ray, plan: RayPlan) {
+    let i = key.index_in_chunk();
+    match kind {
+        KIND_MISS => {
+            let n = if p.mean {
+                chunk.mean[i].count as u32
+            } else {
+                0
+            };
+            if p.ndt && n >= p.threshold {
+                let corner = key.min_corner(p.res);
+                let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
+                let s = chunk.cov_sqrt[i].map(f64::from);
+                let (pn, pz) = ndt::miss_likelihoods(
+                    &mean,
+                    &s,
+                    &ray.origin.coords,
+                    &ray.end.coords,
+                    p.inv_sigma2,
+                );
+                let q = pn * (1.0 - pz);
+                let delta = logit(0.5 - p.eta * q) as f32;
+                chunk.occupancy[i] = clamp_add(chunk.occupancy[i], delta, p);
+                if p.tm && q < p.eta {
+                    chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
+                }
+            } else {
+                chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.miss, p);
+                if p.tm {
+                    chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
+                }
+            }
+        }
+        KIND_HIT => {
+            let corner = key.min_corner(p.res);
+            if p.mean {
+                let occ = chunk.occupancy[i];
+                let n = chunk.mean[i].count as u32;
+                if n >= p.reinit_n && !occ.is_nan() && occ < p.reinit_l {
+                    chunk.mean[i] = MeanEntry::default();
+                    if p.ndt {
+                        chunk.cov_sqrt[i] = initial_cov(p.init_sqrt);
+                    }
+                    if p.tm {
+                        chunk.hit_miss[i] = [0, 0];
+                    }
+                }
+            }
+            let n = if p.mean {
+                chunk.mean[i].count as u32
+            } else {
+                0
+            };
+            let z = ray.end.coords;
+            if p.tm {
+                let hm = &mut chunk.hit_miss[i];
+                if !p.ndt || n < p.threshold {
+                    hm[0] = hm[0].saturating_add(1);
+                } else {
+                    let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
+                    let s = chunk.cov_sqrt[i].map(f64::from);
+                    let (pn, pz) =
+                        ndt::miss_likelihoods(&mean, &s, &ray.origin.coords, &z, p.inv_sigma2);
+                    if pn * pz >= p.eta {
+                        hm[0] = hm[0].saturating_add(1);
+                    } else if pn >= p.eta {
+                        hm[1] = hm[1].saturating_add(1);
+                    }
+                }
+            }
+            chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.hit, p);
+            if p.mean {
+                let m = chunk.mean[i];
+                let mut mean = decode_mean(&m, corner, p.res).coords;
+                if p.ndt {
+                    let mut s = chunk.cov_sqrt[i].map(f64::from);
+                    ndt::hit_update(&mut mean, &mut s, n, &z);
+                    chunk.cov_sqrt[i] = s.map(|v| v as f32);
+                } else if n == 0 {
+                    mean = z;
+                } else {
+                    mean += (z - mean) / (n as f64 + 1.0);
+                }
+                if p.intensity {
+                    let it = &mut chunk.intensity[i];
+                    let x = ray.intensity;
+                    if n == 0 {
+                        *it = [x, p.init_int_var];
+                    } else {
+                        let nf = n as f32;
+                        let d = x - it[0];
+                        it[0] += d / (nf + 1.0);
+                        it[1] = nf / (nf + 1.0) * it[1] + nf / ((nf + 1.0) * (nf + 1.0)) * d * d;
+                    }
+                }
+                chunk.mean[i] = MeanEntry {
+                    offset: encode_mean(&mean, corner, p.res),
+                    count: m.count.saturating_add(1),
+                };
+            }
+        }
+        _ => {
+            if let RayPlan::Secondary(range) = plan {
+                let s = &mut chunk.secondary[i];
+                s.count = s.count.saturating_add(1);
+                let d = range - s.range_mean;
+                s.range_mean += d / s.count as f32;
+                s.range_m2 += d * (range - s.range_mean);
+            }
+        }
+    }
+}
