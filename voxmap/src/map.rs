@@ -364,6 +364,44 @@ fn chunk_in_bounds(bounds: &Option<(ChunkKey, ChunkKey)>, c: ChunkKey) -> bool {
     }
 }
 
+/// Finds (or allocates) the chunk of a voxel, caching the last chunk: consecutive voxels of a
+/// ray walk mostly share one.
+struct Locator<'a> {
+    chunks: &'a mut Vec<Chunk>,
+    keys: &'a mut Vec<ChunkKey>,
+    index: &'a mut FxHashMap<ChunkKey, usize>,
+    bounds: ChunkBounds,
+    layers: crate::LayerConfig,
+    init_sqrt: f32,
+    cur: Option<ChunkKey>,
+    idx: usize,
+}
+
+impl Locator<'_> {
+    /// The chunk holding `k`, or `None` outside the local-map bounds.
+    #[inline(always)]
+    fn locate(&mut self, k: VoxelKey) -> Option<&mut Chunk> {
+        let ck = k.chunk();
+        if self.cur != Some(ck) {
+            self.cur = Some(ck);
+            self.idx = if chunk_in_bounds(&self.bounds, ck) {
+                match self.index.get(&ck) {
+                    Some(&i) => i,
+                    None => {
+                        self.chunks.push(Chunk::new(&self.layers, self.init_sqrt));
+                        self.keys.push(ck);
+                        self.index.insert(ck, self.chunks.len() - 1);
+                        self.chunks.len() - 1
+                    }
+                }
+            } else {
+                usize::MAX
+            };
+        }
+        self.chunks.get_mut(self.idx)
+    }
+}
+
 /// Visits the voxel updates of one planned ray: `(key, kind)` in order.
 #[inline]
 fn for_each_update(params: &Params, ray: &Ray, plan: RayPlan, mut f: impl FnMut(VoxelKey, u64)) {
@@ -406,41 +444,51 @@ impl VoxelMap {
         };
         let params = self.params;
         let layers = self.config.layers;
-        let Self {
-            chunks,
-            chunk_keys,
-            index,
-            bounds,
-            ..
-        } = self;
+        let mut loc = Locator {
+            chunks: &mut self.chunks,
+            keys: &mut self.chunk_keys,
+            index: &mut self.index,
+            bounds: self.bounds,
+            layers,
+            init_sqrt: params.init_sqrt,
+            cur: None,
+            idx: usize::MAX,
+        };
         let mut updates = 0u64;
         for i in 0..rays.len() {
             let plan = plan_ray(&params, rays, i, &mut stats);
-            if plan == RayPlan::Skip {
-                continue;
-            }
             let ray = &rays[i];
-            let mut cur_chunk: Option<ChunkKey> = None;
-            let mut cur_idx = usize::MAX;
-            for_each_update(&params, ray, plan, |k, kind| {
-                let ck = k.chunk();
-                if cur_chunk != Some(ck) {
-                    cur_chunk = Some(ck);
-                    cur_idx = if chunk_in_bounds(bounds, ck) {
-                        *index.entry(ck).or_insert_with(|| {
-                            chunks.push(Chunk::new(&layers, params.init_sqrt));
-                            chunk_keys.push(ck);
-                            chunks.len() - 1
-                        })
-                    } else {
-                        usize::MAX
+            match plan {
+                RayPlan::Full | RayPlan::Truncated(_) => {
+                    let end = match plan {
+                        RayPlan::Truncated(e) => e,
+                        _ => ray.end,
                     };
+                    walk_segment(&ray.origin, &end, params.inv_res, |k| {
+                        if let Some(chunk) = loc.locate(k) {
+                            updates += 1;
+                            apply_miss(&params, chunk, k.index_in_chunk(), k, ray);
+                        }
+                    });
+                    let k = VoxelKey::from_point(&end, params.res);
+                    if let Some(chunk) = loc.locate(k) {
+                        updates += 1;
+                        if plan == RayPlan::Full {
+                            apply_hit(&params, chunk, k.index_in_chunk(), k, ray);
+                        } else {
+                            apply_miss(&params, chunk, k.index_in_chunk(), k, ray);
+                        }
+                    }
                 }
-                if cur_idx != usize::MAX {
-                    updates += 1;
-                    apply(&params, &mut chunks[cur_idx], k, kind, ray, plan);
+                RayPlan::Secondary(range) => {
+                    let k = VoxelKey::from_point(&ray.end, params.res);
+                    if let Some(chunk) = loc.locate(k) {
+                        updates += 1;
+                        apply_secondary(chunk, k.index_in_chunk(), range);
+                    }
                 }
-            });
+                RayPlan::Skip => {}
+            }
         }
         stats.voxel_updates = updates;
         stats
@@ -450,7 +498,11 @@ impl VoxelMap {
         let slice_len = rays.len().div_ceil(threads * 2).max(1);
         let this = &*self;
         // Phase 1: walk every ray once, bucketing its updates by chunk, in ray order per slice.
-        type Buckets = FxHashMap<ChunkKey, Vec<u64>>;
+        /// Per slice: chunk → slot, and each slot's chunk and update list in ray order.
+        struct Buckets {
+            slots: FxHashMap<ChunkKey, usize>,
+            lists: Vec<Vec<u64>>,
+        }
         let parts: Vec<(IntegrationStats, Buckets)> = (0..rays.len().div_ceil(slice_len))
             .into_par_iter()
             .map(|s| {
@@ -460,10 +512,14 @@ impl VoxelMap {
                     rays: hi - lo,
                     ..Default::default()
                 };
-                let mut buckets: Buckets = FxHashMap::default();
-                let mut cur: Option<(ChunkKey, bool)> = None;
-                let mut list: Vec<u64> = Vec::new();
-                let mut list_key = None;
+                let mut b = Buckets {
+                    slots: FxHashMap::default(),
+                    lists: Vec::new(),
+                };
+                // One hash lookup per run of voxels in the same chunk.
+                let mut cur: Option<ChunkKey> = None;
+                let mut slot = usize::MAX;
+                let bounds = this.bounds;
                 for i in lo..hi {
                     let plan = plan_ray(&this.params, rays, i, &mut stats);
                     if plan == RayPlan::Skip {
@@ -471,35 +527,33 @@ impl VoxelMap {
                     }
                     for_each_update(&this.params, &rays[i], plan, |k, kind| {
                         let ck = k.chunk();
-                        let inside = match cur {
-                            Some((c, b)) if c == ck => b,
-                            _ => {
-                                let b = this.in_bounds(ck);
-                                cur = Some((ck, b));
-                                b
-                            }
-                        };
-                        if !inside {
-                            return;
+                        if cur != Some(ck) {
+                            cur = Some(ck);
+                            slot = if chunk_in_bounds(&bounds, ck) {
+                                let n = b.lists.len();
+                                let s = *b.slots.entry(ck).or_insert(n);
+                                if s == n {
+                                    b.lists.push(Vec::new());
+                                }
+                                s
+                            } else {
+                                usize::MAX
+                            };
                         }
-                        if list_key != Some(ck) {
-                            if let Some(old) = list_key {
-                                buckets.entry(old).or_default().append(&mut list);
-                            }
-                            list_key = Some(ck);
+                        if let Some(l) = b.lists.get_mut(slot) {
+                            l.push(((i as u64) << 16) | ((k.index_in_chunk() as u64) << 2) | kind);
                         }
-                        list.push(((i as u64) << 16) | ((k.index_in_chunk() as u64) << 2) | kind);
                     });
                 }
-                if let Some(old) = list_key {
-                    buckets.entry(old).or_default().append(&mut list);
-                }
-                (stats, buckets)
+                (stats, b)
             })
             .collect();
         // Phase 2: allocate chunks (sorted, so the arena layout is deterministic), then apply
         // each chunk's updates in slice order = ray order, chunks in parallel.
-        let mut keys: Vec<ChunkKey> = parts.iter().flat_map(|(_, b)| b.keys().copied()).collect();
+        let mut keys: Vec<ChunkKey> = parts
+            .iter()
+            .flat_map(|(_, b)| b.slots.keys().copied())
+            .collect();
         keys.sort_unstable();
         keys.dedup();
         let mut work: Vec<(usize, ChunkKey)> = keys
@@ -522,7 +576,10 @@ impl VoxelMap {
             .map(|(chunk, ck)| {
                 let mut n = 0u64;
                 for (_, b) in &parts {
-                    let Some(list) = b.get(&ck) else { continue };
+                    let Some(&slot) = b.slots.get(&ck) else {
+                        continue;
+                    };
+                    let list = &b.lists[slot];
                     for &e in list {
                         let i = (e >> 16) as usize;
                         let local = ((e >> 2) & 0x3fff) as usize;
@@ -854,118 +911,126 @@ fn clamp_add(occ: f32, delta: f32, p: &Params) -> f32 {
     (base + delta).clamp(p.min_l, p.max_l)
 }
 
-/// Applies one voxel update. The same function serves the sequential and the parallel paths,
+/// Applies one voxel update. The same functions serve the sequential and the parallel paths,
 /// which is what makes them bit-identical.
-#[inline]
+#[inline(always)]
 fn apply(p: &Params, chunk: &mut Chunk, key: VoxelKey, kind: u64, ray: &Ray, plan: RayPlan) {
     let i = key.index_in_chunk();
     match kind {
-        KIND_MISS => {
-            let n = if p.mean {
-                chunk.mean[i].count as u32
-            } else {
-                0
-            };
-            if p.ndt && n >= p.threshold {
-                let corner = key.min_corner(p.res);
-                let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
-                let s = chunk.cov_sqrt[i].map(f64::from);
-                let (pn, pz) = ndt::miss_likelihoods(
-                    &mean,
-                    &s,
-                    &ray.origin.coords,
-                    &ray.end.coords,
-                    p.inv_sigma2,
-                );
-                let q = pn * (1.0 - pz);
-                let delta = logit(0.5 - p.eta * q) as f32;
-                chunk.occupancy[i] = clamp_add(chunk.occupancy[i], delta, p);
-                if p.tm && q < p.eta {
-                    chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
-                }
-            } else {
-                chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.miss, p);
-                if p.tm {
-                    chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
-                }
-            }
-        }
-        KIND_HIT => {
-            let corner = key.min_corner(p.res);
-            if p.mean {
-                let occ = chunk.occupancy[i];
-                let n = chunk.mean[i].count as u32;
-                if n >= p.reinit_n && !occ.is_nan() && occ < p.reinit_l {
-                    chunk.mean[i] = MeanEntry::default();
-                    if p.ndt {
-                        chunk.cov_sqrt[i] = initial_cov(p.init_sqrt);
-                    }
-                    if p.tm {
-                        chunk.hit_miss[i] = [0, 0];
-                    }
-                }
-            }
-            let n = if p.mean {
-                chunk.mean[i].count as u32
-            } else {
-                0
-            };
-            let z = ray.end.coords;
-            if p.tm {
-                let hm = &mut chunk.hit_miss[i];
-                if !p.ndt || n < p.threshold {
-                    hm[0] = hm[0].saturating_add(1);
-                } else {
-                    let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
-                    let s = chunk.cov_sqrt[i].map(f64::from);
-                    let (pn, pz) =
-                        ndt::miss_likelihoods(&mean, &s, &ray.origin.coords, &z, p.inv_sigma2);
-                    if pn * pz >= p.eta {
-                        hm[0] = hm[0].saturating_add(1);
-                    } else if pn >= p.eta {
-                        hm[1] = hm[1].saturating_add(1);
-                    }
-                }
-            }
-            chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.hit, p);
-            if p.mean {
-                let m = chunk.mean[i];
-                let mut mean = decode_mean(&m, corner, p.res).coords;
-                if p.ndt {
-                    let mut s = chunk.cov_sqrt[i].map(f64::from);
-                    ndt::hit_update(&mut mean, &mut s, n, &z);
-                    chunk.cov_sqrt[i] = s.map(|v| v as f32);
-                } else if n == 0 {
-                    mean = z;
-                } else {
-                    mean += (z - mean) / (n as f64 + 1.0);
-                }
-                if p.intensity {
-                    let it = &mut chunk.intensity[i];
-                    let x = ray.intensity;
-                    if n == 0 {
-                        *it = [x, p.init_int_var];
-                    } else {
-                        let nf = n as f32;
-                        let d = x - it[0];
-                        it[0] += d / (nf + 1.0);
-                        it[1] = nf / (nf + 1.0) * it[1] + nf / ((nf + 1.0) * (nf + 1.0)) * d * d;
-                    }
-                }
-                chunk.mean[i] = MeanEntry {
-                    offset: encode_mean(&mean, corner, p.res),
-                    count: m.count.saturating_add(1),
-                };
-            }
-        }
+        KIND_MISS => apply_miss(p, chunk, i, key, ray),
+        KIND_HIT => apply_hit(p, chunk, i, key, ray),
         _ => {
             if let RayPlan::Secondary(range) = plan {
-                let s = &mut chunk.secondary[i];
-                s.count = s.count.saturating_add(1);
-                let d = range - s.range_mean;
-                s.range_mean += d / s.count as f32;
-                s.range_m2 += d * (range - s.range_mean);
+                apply_secondary(chunk, i, range);
             }
         }
+    }
+}
+
+/// A ray passed through voxel `i` of `chunk`.
+#[inline(always)]
+fn apply_miss(p: &Params, chunk: &mut Chunk, i: usize, key: VoxelKey, ray: &Ray) {
+    let n = if p.mean {
+        chunk.mean[i].count as u32
+    } else {
+        0
+    };
+    if p.ndt && n >= p.threshold {
+        let corner = key.min_corner(p.res);
+        let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
+        let s = chunk.cov_sqrt[i].map(f64::from);
+        let (pn, pz) =
+            ndt::miss_likelihoods(&mean, &s, &ray.origin.coords, &ray.end.coords, p.inv_sigma2);
+        let q = pn * (1.0 - pz);
+        let delta = logit(0.5 - p.eta * q) as f32;
+        chunk.occupancy[i] = clamp_add(chunk.occupancy[i], delta, p);
+        if p.tm && q < p.eta {
+            chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
+        }
+    } else {
+        chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.miss, p);
+        if p.tm {
+            chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
+        }
+    }
+}
+
+/// A secondary return ended in voxel `i` of `chunk` with `range` behind its first return.
+#[inline(always)]
+fn apply_secondary(chunk: &mut Chunk, i: usize, range: f32) {
+    let s = &mut chunk.secondary[i];
+    s.count = s.count.saturating_add(1);
+    let d = range - s.range_mean;
+    s.range_mean += d / s.count as f32;
+    s.range_m2 += d * (range - s.range_mean);
+}
+
+/// A first return ended in voxel `i` of `chunk`.
+#[inline(always)]
+fn apply_hit(p: &Params, chunk: &mut Chunk, i: usize, key: VoxelKey, ray: &Ray) {
+    let corner = key.min_corner(p.res);
+    if p.mean {
+        let occ = chunk.occupancy[i];
+        let n = chunk.mean[i].count as u32;
+        if n >= p.reinit_n && !occ.is_nan() && occ < p.reinit_l {
+            chunk.mean[i] = MeanEntry::default();
+            if p.ndt {
+                chunk.cov_sqrt[i] = initial_cov(p.init_sqrt);
+            }
+            if p.tm {
+                chunk.hit_miss[i] = [0, 0];
+            }
+        }
+    }
+    let n = if p.mean {
+        chunk.mean[i].count as u32
+    } else {
+        0
+    };
+    let z = ray.end.coords;
+    if p.tm {
+        let hm = &mut chunk.hit_miss[i];
+        if !p.ndt || n < p.threshold {
+            hm[0] = hm[0].saturating_add(1);
+        } else {
+            let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
+            let s = chunk.cov_sqrt[i].map(f64::from);
+            let (pn, pz) = ndt::miss_likelihoods(&mean, &s, &ray.origin.coords, &z, p.inv_sigma2);
+            if pn * pz >= p.eta {
+                hm[0] = hm[0].saturating_add(1);
+            } else if pn >= p.eta {
+                hm[1] = hm[1].saturating_add(1);
+            }
+        }
+    }
+    chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.hit, p);
+    if p.mean {
+        let m = chunk.mean[i];
+        let mut mean = decode_mean(&m, corner, p.res).coords;
+        if p.ndt {
+            let mut s = chunk.cov_sqrt[i].map(f64::from);
+            ndt::hit_update(&mut mean, &mut s, n, &z);
+            chunk.cov_sqrt[i] = s.map(|v| v as f32);
+        } else if n == 0 {
+            mean = z;
+        } else {
+            mean += (z - mean) / (n as f64 + 1.0);
+        }
+        if p.intensity {
+            let it = &mut chunk.intensity[i];
+            let x = ray.intensity;
+            if n == 0 {
+                *it = [x, p.init_int_var];
+            } else {
+                let nf = n as f32;
+                let d = x - it[0];
+                it[0] += d / (nf + 1.0);
+                it[1] = nf / (nf + 1.0) * it[1] + nf / ((nf + 1.0) * (nf + 1.0)) * d * d;
+            }
+        }
+        chunk.mean[i] = MeanEntry {
+            offset: encode_mean(&mean, corner, p.res),
+            count: m.count.saturating_add(1),
+        };
     }
 }

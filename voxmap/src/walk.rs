@@ -33,8 +33,10 @@ pub(crate) fn walk_segment(
         + (last[1] - cur[1]).unsigned_abs()
         + (last[2] - cur[2]).unsigned_abs();
     let mut step = [0i32; 3];
+    // Axes that have reached the end voxel's coordinate never move again: their boundary
+    // parameter is infinite, so the choice below is two comparisons.
     let mut t_max = [f64::INFINITY; 3];
-    let mut t_delta = [f64::INFINITY; 3];
+    let mut t_delta = [0.0f64; 3];
     for a in 0..3 {
         let d = e[a] - o[a];
         if last[a] > cur[a] {
@@ -49,20 +51,20 @@ pub(crate) fn walk_segment(
     }
     for _ in 0..steps_total {
         visit(VoxelKey::new(cur[0], cur[1], cur[2]));
-        // Pick the axis whose boundary comes first, among axes that still have to move.
-        let mut axis = usize::MAX;
-        let mut best = f64::INFINITY;
-        for a in 0..3 {
-            if cur[a] != last[a] && (axis == usize::MAX || t_max[a] < best) {
-                axis = a;
-                best = t_max[a];
-            }
-        }
-        if axis == usize::MAX {
-            break;
-        }
+        // The axis whose boundary comes first; ties step x before y before z.
+        let axis = if t_max[0] <= t_max[1] {
+            if t_max[0] <= t_max[2] { 0 } else { 2 }
+        } else if t_max[1] <= t_max[2] {
+            1
+        } else {
+            2
+        };
         cur[axis] += step[axis];
-        t_max[axis] += t_delta[axis];
+        t_max[axis] = if cur[axis] == last[axis] {
+            f64::INFINITY
+        } else {
+            t_max[axis] + t_delta[axis]
+        };
     }
     steps_total as usize
 }
