@@ -28,7 +28,10 @@ pub(crate) struct SecondaryEntry {
     pub range_m2: f32,
 }
 
-/// One chunk of `CHUNK_VOXELS` voxels. Layers that are switched off are empty vectors.
+/// One chunk of `CHUNK_VOXELS` voxels. Layers that are switched off are empty vectors; the
+/// surface layers (mean, covariance, intensity) and the secondary layer are allocated when the
+/// first sample lands in the chunk, so chunks rays only pass through hold occupancy and hit /
+/// miss counts alone (12 bytes per voxel).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub(crate) struct Chunk {
     pub occupancy: Vec<f32>,
@@ -43,16 +46,38 @@ pub(crate) struct Chunk {
 }
 
 impl Chunk {
-    pub fn new(layers: &LayerConfig, initial_sqrt: f32) -> Self {
+    pub fn new(layers: &LayerConfig) -> Self {
         let n = CHUNK_VOXELS;
-        let on = |b: bool| if b { n } else { 0 };
         Self {
             occupancy: vec![UNOBSERVED; n],
-            mean: vec![MeanEntry::default(); on(layers.mean())],
-            cov_sqrt: vec![initial_cov(initial_sqrt); on(layers.ndt)],
-            hit_miss: vec![[0, 0]; on(layers.ndt_tm)],
-            intensity: vec![[0.0, 0.0]; on(layers.intensity)],
-            secondary: vec![SecondaryEntry::default(); on(layers.secondary)],
+            mean: Vec::new(),
+            cov_sqrt: Vec::new(),
+            hit_miss: vec![[0, 0]; if layers.ndt_tm { n } else { 0 }],
+            intensity: Vec::new(),
+            secondary: Vec::new(),
+        }
+    }
+
+    /// Allocates the surface layers (mean, covariance, intensity) that are switched on.
+    #[inline]
+    pub fn ensure_surface(&mut self, mean: bool, ndt: bool, intensity: bool, initial_sqrt: f32) {
+        if mean && self.mean.is_empty() {
+            let n = CHUNK_VOXELS;
+            self.mean = vec![MeanEntry::default(); n];
+            if ndt {
+                self.cov_sqrt = vec![initial_cov(initial_sqrt); n];
+            }
+            if intensity {
+                self.intensity = vec![[0.0, 0.0]; n];
+            }
+        }
+    }
+
+    /// Allocates the secondary layer.
+    #[inline]
+    pub fn ensure_secondary(&mut self) {
+        if self.secondary.is_empty() {
+            self.secondary = vec![SecondaryEntry::default(); CHUNK_VOXELS];
         }
     }
 
@@ -62,16 +87,21 @@ impl Chunk {
         !self.occupancy[i].is_nan() || self.secondary.get(i).is_some_and(|s| s.count > 0)
     }
 
-    /// Whether every layer vector has the length the layer configuration implies.
+    /// Whether every layer vector has a length the layer configuration allows (0, or a full
+    /// chunk for a layer that is on; surface layers allocated together).
     pub fn matches(&self, layers: &LayerConfig) -> bool {
         let n = CHUNK_VOXELS;
-        let on = |b: bool| if b { n } else { 0 };
+        let ok = |len: usize, on: bool| len == 0 || (on && len == n);
+        let surface = !self.mean.is_empty();
         self.occupancy.len() == n
-            && self.mean.len() == on(layers.mean())
-            && self.cov_sqrt.len() == on(layers.ndt)
-            && self.hit_miss.len() == on(layers.ndt_tm)
-            && self.intensity.len() == on(layers.intensity)
-            && self.secondary.len() == on(layers.secondary)
+            && ok(self.mean.len(), layers.mean())
+            && ok(self.cov_sqrt.len(), layers.ndt)
+            && (self.cov_sqrt.is_empty() || surface)
+            && (surface != self.cov_sqrt.is_empty() || !layers.ndt)
+            && self.hit_miss.len() == if layers.ndt_tm { n } else { 0 }
+            && ok(self.intensity.len(), layers.intensity)
+            && (surface != self.intensity.is_empty() || !layers.intensity)
+            && ok(self.secondary.len(), layers.secondary)
     }
 
     /// Heap bytes held by this chunk.

@@ -372,7 +372,6 @@ struct Locator<'a> {
     index: &'a mut FxHashMap<ChunkKey, usize>,
     bounds: ChunkBounds,
     layers: crate::LayerConfig,
-    init_sqrt: f32,
     cur: Option<ChunkKey>,
     idx: usize,
 }
@@ -388,7 +387,7 @@ impl Locator<'_> {
                 match self.index.get(&ck) {
                     Some(&i) => i,
                     None => {
-                        self.chunks.push(Chunk::new(&self.layers, self.init_sqrt));
+                        self.chunks.push(Chunk::new(&self.layers));
                         self.keys.push(ck);
                         self.index.insert(ck, self.chunks.len() - 1);
                         self.chunks.len() - 1
@@ -430,8 +429,7 @@ impl VoxelMap {
             return i;
         }
         let i = self.chunks.len();
-        self.chunks
-            .push(Chunk::new(&self.config.layers, self.params.init_sqrt));
+        self.chunks.push(Chunk::new(&self.config.layers));
         self.chunk_keys.push(c);
         self.index.insert(c, i);
         i
@@ -450,7 +448,6 @@ impl VoxelMap {
             index: &mut self.index,
             bounds: self.bounds,
             layers,
-            init_sqrt: params.init_sqrt,
             cur: None,
             idx: usize::MAX,
         };
@@ -930,11 +927,7 @@ fn apply(p: &Params, chunk: &mut Chunk, key: VoxelKey, kind: u64, ray: &Ray, pla
 /// A ray passed through voxel `i` of `chunk`.
 #[inline(always)]
 fn apply_miss(p: &Params, chunk: &mut Chunk, i: usize, key: VoxelKey, ray: &Ray) {
-    let n = if p.mean {
-        chunk.mean[i].count as u32
-    } else {
-        0
-    };
+    let n = chunk.mean.get(i).map_or(0, |m| m.count as u32);
     if p.ndt && n >= p.threshold {
         let corner = key.min_corner(p.res);
         let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
@@ -958,6 +951,7 @@ fn apply_miss(p: &Params, chunk: &mut Chunk, i: usize, key: VoxelKey, ray: &Ray)
 /// A secondary return ended in voxel `i` of `chunk` with `range` behind its first return.
 #[inline(always)]
 fn apply_secondary(chunk: &mut Chunk, i: usize, range: f32) {
+    chunk.ensure_secondary();
     let s = &mut chunk.secondary[i];
     s.count = s.count.saturating_add(1);
     let d = range - s.range_mean;
@@ -968,6 +962,7 @@ fn apply_secondary(chunk: &mut Chunk, i: usize, range: f32) {
 /// A first return ended in voxel `i` of `chunk`.
 #[inline(always)]
 fn apply_hit(p: &Params, chunk: &mut Chunk, i: usize, key: VoxelKey, ray: &Ray) {
+    chunk.ensure_surface(p.mean, p.ndt, p.intensity, p.init_sqrt);
     let corner = key.min_corner(p.res);
     if p.mean {
         let occ = chunk.occupancy[i];
