@@ -1,0 +1,189 @@
+//! Ground-truth TR / NTR labels per voxel and the `labels.csv` writer.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+
+use nalgebra::{Isometry3, Point3};
+use parry3d::math::Vector;
+use voxmap::VoxelKey;
+
+use crate::error::{ForestSimError, Result, check_positive};
+use crate::geometry::to_pose;
+use crate::scene::{Scene, Traversability};
+
+/// Ground-truth labels of every voxel that the ground or an object occupies.
+///
+/// A voxel is labelled when its cube intersects an object's shape or the ground surface passes
+/// through it. Where classes meet in one voxel NTR wins (a voxel that holds any part of a
+/// trunk stops the robot). Ground is NTR where it is steeper than the terrain's
+/// traversable slope. Keys iterate in [`VoxelKey`] order, so outputs are deterministic.
+///
+/// For evaluation only: never feed these to training.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GroundTruth {
+    resolution: f64,
+    labels: BTreeMap<VoxelKey, Traversability>,
+}
+
+impl GroundTruth {
+    /// Voxel edge length, metres.
+    pub fn resolution(&self) -> f64 {
+        self.resolution
+    }
+
+    /// The label of one voxel, if the ground or an object occupies it.
+    pub fn get(&self, key: &VoxelKey) -> Option<Traversability> {
+        self.labels.get(key).copied()
+    }
+
+    /// The label of the voxel containing the world point `p`.
+    pub fn at_point(&self, p: &Point3<f64>) -> Option<Traversability> {
+        self.get(&VoxelKey::from_point(p, self.resolution))
+    }
+
+    /// Number of labelled voxels.
+    pub fn len(&self) -> usize {
+        self.labels.len()
+    }
+
+    /// Whether no voxel is labelled.
+    pub fn is_empty(&self) -> bool {
+        self.labels.is_empty()
+    }
+
+    /// All labels in key order.
+    pub fn iter(&self) -> impl Iterator<Item = (&VoxelKey, &Traversability)> {
+        self.labels.iter()
+    }
+
+    /// The label map itself.
+    pub fn as_map(&self) -> &BTreeMap<VoxelKey, Traversability> {
+        &self.labels
+    }
+
+    /// `(traversable, non_traversable)` voxel counts.
+    pub fn class_counts(&self) -> (usize, usize) {
+        let tr = self
+            .labels
+            .values()
+            .filter(|l| **l == Traversability::Traversable)
+            .count();
+        (tr, self.labels.len() - tr)
+    }
+
+    /// Write `labels.csv`: header `x,y,z,label`, one row per voxel centre, 1 TR / 0 NTR.
+    ///
+    /// # Errors
+    /// [`ForestSimError::Io`] when the file cannot be written.
+    pub fn write_csv(&self, path: &Path) -> Result<()> {
+        let io = |source| ForestSimError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let file = std::fs::File::create(path).map_err(io)?;
+        let mut w = std::io::BufWriter::new(file);
+        writeln!(w, "x,y,z,label").map_err(io)?;
+        for (key, label) in &self.labels {
+            let c = key.center(self.resolution);
+            writeln!(w, "{:.4},{:.4},{:.4},{}", c.x, c.y, c.z, label.label()).map_err(io)?;
+        }
+        w.flush().map_err(io)
+    }
+
+    fn insert(&mut self, key: VoxelKey, label: Traversability) {
+        self.labels
+            .entry(key)
+            .and_modify(|l| *l = (*l).min(label))
+            .or_insert(label);
+    }
+}
+
+impl Scene {
+    /// Ground-truth labels at `resolution` metres per voxel (DESIGN.md default 0.1).
+    ///
+    /// # Errors
+    /// [`ForestSimError::InvalidConfig`] for a non-positive resolution.
+    pub fn ground_truth(&self, resolution: f64) -> Result<GroundTruth> {
+        check_positive("labels.resolution", resolution)?;
+        let mut truth = GroundTruth {
+            resolution,
+            labels: BTreeMap::new(),
+        };
+        let terrain = self.terrain();
+        let [x0, y0, x1, y1] = self.bounds();
+        let (i0, j0) = (
+            (x0 / resolution).floor() as i32,
+            (y0 / resolution).floor() as i32,
+        );
+        let (i1, j1) = (
+            (x1 / resolution).ceil() as i32,
+            (y1 / resolution).ceil() as i32,
+        );
+        // Ground: every voxel the surface passes through over the column's footprint.
+        for j in j0..j1 {
+            for i in i0..i1 {
+                let xa = (i as f64 * resolution).max(x0);
+                let xb = ((i + 1) as f64 * resolution).min(x1);
+                let ya = (j as f64 * resolution).max(y0);
+                let yb = ((j + 1) as f64 * resolution).min(y1);
+                if xb <= xa || yb <= ya {
+                    continue;
+                }
+                let (xm, ym) = (0.5 * (xa + xb), 0.5 * (ya + yb));
+                let hs = [
+                    terrain.height(xa, ya),
+                    terrain.height(xb, ya),
+                    terrain.height(xa, yb),
+                    terrain.height(xb, yb),
+                    terrain.height(xm, ym),
+                ];
+                let lo = hs.iter().copied().fold(f64::INFINITY, f64::min);
+                let hi = hs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+                let label = if terrain.is_steep(xm, ym) {
+                    Traversability::NonTraversable
+                } else {
+                    Traversability::Traversable
+                };
+                let k0 = (lo / resolution).floor() as i32;
+                let k1 = (hi / resolution).floor() as i32;
+                for k in k0..=k1 {
+                    truth.insert(VoxelKey::new(i, j, k), label);
+                }
+            }
+        }
+        // Objects: every voxel whose cube intersects the shape.
+        let half = Vector::splat((0.5 * resolution) as f32);
+        for (object, placed) in self.objects().iter().zip(&self.placed) {
+            let aabb = placed.aabb();
+            let lo = VoxelKey::from_point(
+                &Point3::new(aabb.mins.x as f64, aabb.mins.y as f64, aabb.mins.z as f64),
+                resolution,
+            );
+            let hi = VoxelKey::from_point(
+                &Point3::new(aabb.maxs.x as f64, aabb.maxs.y as f64, aabb.maxs.z as f64),
+                resolution,
+            );
+            for z in lo.z..=hi.z {
+                for y in lo.y..=hi.y {
+                    for x in lo.x..=hi.x {
+                        let key = VoxelKey::new(x, y, z);
+                        let c = key.center(resolution);
+                        // Parts below the ground are buried, not occupied space.
+                        if c.z + 0.5 * resolution < terrain.height(c.x, c.y) {
+                            continue;
+                        }
+                        if !terrain.contains_xy(c.x, c.y) {
+                            continue;
+                        }
+                        let pose = to_pose(&Isometry3::translation(c.x, c.y, c.z));
+                        if placed.intersects_cuboid(&pose, half) {
+                            truth.insert(key, object.label);
+                        }
+                    }
+                }
+            }
+        }
+        Ok(truth)
+    }
+}

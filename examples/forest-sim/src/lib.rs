@@ -1,0 +1,36 @@
+#![doc = include_str!("../README.md")]
+
+mod driver;
+mod error;
+mod geometry;
+mod labels;
+mod lidar;
+mod raycast;
+mod recording;
+mod robot;
+mod scene;
+mod sim;
+mod terrain;
+
+pub use driver::{OperatorConfig, PathFollowerConfig, PathStatus, VelocityCommand};
+pub use error::{ForestSimError, Result};
+pub use geometry::ObjectShape;
+pub use labels::GroundTruth;
+pub use lidar::{
+    Echo, HitTarget, IntensityConfig, LidarConfig, LidarPoint, RayReturns, Reflectivity, Sweep,
+};
+pub use recording::{
+    RecordingMeta, RecordingSummary, RecordingWriter, RobotMeta, SensorMeta, write_ply,
+    write_recording,
+};
+pub use robot::{Block, RobotConfig};
+pub use scene::{
+    IndustConfig, Material, MediaConfig, ObjectKind, PopulationConfig, Scene, SceneConfig,
+    SceneObject, ScenePreset, TerrainConfig, Traversability,
+};
+pub use sim::{
+    CollisionState, DriftConfig, Driver, Events, PoseSample, SimConfig, SimEvent, Simulator, Step,
+};
+pub use terrain::Terrain;
+pub use voxmap::VoxelKey;
+pub use voxmap::na;

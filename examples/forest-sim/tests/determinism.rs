@@ -1,0 +1,63 @@
+//! The same seed gives the same run, whatever the thread count; another seed differs.
+
+use forest_sim::{ScenePreset, SimConfig, SimEvent, Simulator};
+
+fn config(seed: u64) -> SimConfig {
+    let mut c = SimConfig::new(ScenePreset::Dense, seed, 1.5 / 60.0);
+    c.scene.size = [12.0, 12.0];
+    c.lidar.columns = 240;
+    c
+}
+
+fn run(c: &SimConfig) -> Vec<SimEvent> {
+    Simulator::new(c.clone()).unwrap().events().collect()
+}
+
+#[test]
+fn same_seed_same_events_on_any_thread_count() {
+    let c = config(7);
+    let a = run(&c);
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let b = pool.install(|| run(&c));
+    assert_eq!(a.len(), 1 + 2 * 15);
+    assert_eq!(a, b);
+    // Events come in time order, a sweep right after the pose sample at its end.
+    for w in a.windows(2) {
+        assert!(w[0].time() <= w[1].time());
+    }
+    assert!(matches!(a[0], SimEvent::Pose(_)));
+    assert!(matches!(a[2], SimEvent::Sweep(_)));
+    assert_eq!(a[1].time(), a[2].time());
+}
+
+#[test]
+fn another_seed_gives_another_run() {
+    let a = run(&config(7));
+    let b = run(&config(8));
+    assert_ne!(a, b);
+}
+
+#[test]
+fn points_are_ordered_and_second_returns_follow_their_first() {
+    let c = config(3);
+    let mut sim = Simulator::new(c.clone()).unwrap();
+    let start = sim.pose().time;
+    for _ in 0..5 {
+        let step = sim.step();
+        let sweep = &step.sweep;
+        assert!(sweep.start_time >= start);
+        for (i, p) in sweep.points.iter().enumerate() {
+            assert!(p.time >= sweep.start_time && p.time < sweep.end_time);
+            assert!((0.0..=255.0).contains(&p.intensity));
+            if p.return_number == 2 {
+                let prev = &sweep.points[i - 1];
+                assert_eq!(prev.return_number, 1);
+                assert_eq!(prev.time, p.time);
+                assert!((p.position - p.origin).norm() > (prev.position - prev.origin).norm());
+            }
+        }
+    }
+}
