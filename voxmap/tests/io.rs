@@ -199,3 +199,52 @@ fn invalid_config_is_an_error() {
         52
     );
 }
+
+fn random_rays() -> impl Strategy<Value = Vec<voxmap::Ray>> {
+    prop::collection::vec(
+        (
+            prop::array::uniform3(-2.0f64..2.0),
+            prop::array::uniform3(-4.0f64..4.0),
+            0.0f32..255.0,
+            prop::bool::weighted(0.15),
+        ),
+        1..60,
+    )
+    .prop_map(|v| {
+        v.into_iter()
+            .map(|(o, e, i, second)| voxmap::Ray {
+                origin: Point3::from(o),
+                end: Point3::from(e),
+                intensity: i,
+                return_number: if second { 2 } else { 1 },
+            })
+            .collect()
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+    /// Any map survives save → load unchanged, and its CSV export reads back to the same values.
+    #[test]
+    fn save_load_and_csv_round_trip_any_map(rays in random_rays()) {
+        let dir = tempfile::tempdir().unwrap();
+        let mut map = VoxelMap::new(VoxMapConfig { local_half_extents: None, threads: 1, ..VoxMapConfig::default() }).unwrap();
+        map.integrate(&rays);
+        let path = dir.path().join("m.voxmap");
+        map.save(&path).unwrap();
+        let back = VoxelMap::load(&path).unwrap();
+        prop_assert_eq!(back.voxels(), map.voxels());
+        let csv = dir.path().join("m.csv");
+        let voxels = map.voxels();
+        let set = FeatureSet::new(FeatureName::ALL.to_vec());
+        write_voxel_csv(&csv, 0.1, &voxels, &set, None).unwrap();
+        let table = read_voxel_csv(&csv, 0.1).unwrap();
+        prop_assert_eq!(table.keys.len(), voxels.len());
+        for (r, (k, v)) in voxels.iter().enumerate() {
+            prop_assert_eq!(table.keys[r], *k);
+            for (j, &f) in set.names().iter().enumerate() {
+                prop_assert_eq!(table.values[r * set.len() + j], v.feature(f));
+            }
+        }
+    }
+}

@@ -1,0 +1,261 @@
+//! Configuration of the collision mapper: sampling rules, robot boxes, inverse sensor model.
+
+use nalgebra::{Point3, Vector3};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{ColMapError, Result};
+use crate::log::StateLog;
+
+/// An axis-aligned box in the robot's `base_link` frame, given by its minimum and maximum corners.
+///
+/// # Frames
+/// `base_link` (x forward, y left, z up), metres.
+///
+/// # Examples
+/// ```
+/// let b = colmap::RobotBox::new([-0.8, -0.35, -0.5], [0.2, 0.35, 0.8]);
+/// assert!((b.half_extents().x - 0.5).abs() < 1e-12);
+/// assert!((b.center().x + 0.3).abs() < 1e-12);
+/// ```
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobotBox {
+    /// Minimum corner `[x, y, z]`, metres, in `base_link`.
+    pub min: [f64; 3],
+    /// Maximum corner `[x, y, z]`, metres, in `base_link`.
+    pub max: [f64; 3],
+}
+
+impl RobotBox {
+    /// A box from its minimum and maximum corners (`base_link`, metres).
+    pub const fn new(min: [f64; 3], max: [f64; 3]) -> Self {
+        Self { min, max }
+    }
+
+    /// The box centre in `base_link`.
+    pub fn center(&self) -> Point3<f64> {
+        Point3::new(
+            0.5 * (self.min[0] + self.max[0]),
+            0.5 * (self.min[1] + self.max[1]),
+            0.5 * (self.min[2] + self.max[2]),
+        )
+    }
+
+    /// Half the box size along each `base_link` axis.
+    pub fn half_extents(&self) -> Vector3<f64> {
+        Vector3::new(
+            0.5 * (self.max[0] - self.min[0]),
+            0.5 * (self.max[1] - self.min[1]),
+            0.5 * (self.max[2] - self.min[2]),
+        )
+    }
+
+    fn validate(&self, name: &'static str) -> Result<()> {
+        for axis in 0..3 {
+            let (lo, hi) = (self.min[axis], self.max[axis]);
+            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+                return Err(ColMapError::InvalidBox {
+                    name,
+                    min: self.min,
+                    max: self.max,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Every parameter of the collision mapper; `Default` gives the DESIGN.md §4 values.
+///
+/// # Examples
+/// ```
+/// let config = colmap::ColMapConfig::default();
+/// assert_eq!(config.sample_rate_hz, 10.0);
+/// assert_eq!(config.u_collision, 0.05);
+/// let log = config.build().unwrap();
+/// assert!(log.is_empty());
+/// ```
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ColMapConfig {
+    /// Rate at which robot states are sampled into the log, Hz (at most one state per period).
+    pub sample_rate_hz: f64,
+    /// A state this fraction of a sampling period early still counts as on time (timestamp
+    /// jitter of a stream at exactly the sampling rate), in `[0, 1)`.
+    pub sample_jitter_tolerance: f64,
+    /// A free state is stored only after the robot moved at least this far since the last
+    /// stored free state, metres (or after [`min_free_interval_s`](Self::min_free_interval_s)).
+    pub min_free_motion_m: f64,
+    /// A free state is stored only after at least this much time since the last stored free
+    /// state, seconds (or after [`min_free_motion_m`](Self::min_free_motion_m) of motion).
+    pub min_free_interval_s: f64,
+    /// No free state is stored within this time after a collision state, seconds.
+    pub free_holdoff_after_collision_s: f64,
+    /// The box a free state marks traversable (the robot's body), `base_link`.
+    pub robot_box: RobotBox,
+    /// The box a collision state marks non-traversable (ahead of the front plate), `base_link`.
+    pub collision_box: RobotBox,
+    /// Inverse sensor model: `p(TR)` of a voxel in the robot box of a free state.
+    pub u_free: f64,
+    /// Inverse sensor model: `p(TR)` of a voxel in the collision box of a collision state.
+    pub u_collision: f64,
+    /// Prior `p(TR)` of every voxel before any state touched it.
+    pub prior: f64,
+    /// A voxel is labelled TR when its probability is strictly above this.
+    pub tr_threshold: f64,
+    /// A voxel is labelled NTR when its probability is strictly below this.
+    pub ntr_threshold: f64,
+    /// Voxel edge length, metres (must equal the feature map's resolution).
+    pub resolution: f64,
+}
+
+impl Default for ColMapConfig {
+    fn default() -> Self {
+        Self {
+            sample_rate_hz: 10.0,
+            sample_jitter_tolerance: 0.25,
+            min_free_motion_m: 0.3,
+            min_free_interval_s: 0.2,
+            free_holdoff_after_collision_s: 1.5,
+            robot_box: RobotBox::new([-0.8, -0.35, -0.5], [0.2, 0.35, 0.8]),
+            collision_box: RobotBox::new([0.1, -0.35, -0.5], [0.4, 0.35, 0.8]),
+            u_free: 0.55,
+            u_collision: 0.05,
+            prior: 0.5,
+            tr_threshold: 0.65,
+            ntr_threshold: 0.35,
+            resolution: 0.1,
+        }
+    }
+}
+
+impl ColMapConfig {
+    /// Checks every field: positive finite rates and lengths, boxes with `min < max`,
+    /// probabilities in `(0, 1)`, `ntr_threshold ≤ tr_threshold`.
+    ///
+    /// # Errors
+    /// [`ColMapError::InvalidConfig`] or [`ColMapError::InvalidBox`] naming the field.
+    pub fn validate(&self) -> Result<()> {
+        let positive = |field: &'static str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(ColMapError::InvalidConfig {
+                    field,
+                    reason: format!("must be finite and > 0, got {v}"),
+                })
+            }
+        };
+        let non_negative = |field: &'static str, v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                Ok(())
+            } else {
+                Err(ColMapError::InvalidConfig {
+                    field,
+                    reason: format!("must be finite and >= 0, got {v}"),
+                })
+            }
+        };
+        let probability = |field: &'static str, v: f64| {
+            if v > 0.0 && v < 1.0 {
+                Ok(())
+            } else {
+                Err(ColMapError::InvalidConfig {
+                    field,
+                    reason: format!("must be a probability in (0, 1), got {v}"),
+                })
+            }
+        };
+        positive("sample_rate_hz", self.sample_rate_hz)?;
+        non_negative("min_free_motion_m", self.min_free_motion_m)?;
+        non_negative("min_free_interval_s", self.min_free_interval_s)?;
+        non_negative(
+            "free_holdoff_after_collision_s",
+            self.free_holdoff_after_collision_s,
+        )?;
+        positive("resolution", self.resolution)?;
+        if !(0.0..1.0).contains(&self.sample_jitter_tolerance) {
+            return Err(ColMapError::InvalidConfig {
+                field: "sample_jitter_tolerance",
+                reason: format!("must be in [0, 1), got {}", self.sample_jitter_tolerance),
+            });
+        }
+        probability("u_free", self.u_free)?;
+        probability("u_collision", self.u_collision)?;
+        probability("prior", self.prior)?;
+        probability("tr_threshold", self.tr_threshold)?;
+        probability("ntr_threshold", self.ntr_threshold)?;
+        if self.ntr_threshold > self.tr_threshold {
+            return Err(ColMapError::InvalidConfig {
+                field: "ntr_threshold",
+                reason: format!(
+                    "must be <= tr_threshold ({}), got {}",
+                    self.tr_threshold, self.ntr_threshold
+                ),
+            });
+        }
+        self.robot_box.validate("robot_box")?;
+        self.collision_box.validate("collision_box")?;
+        Ok(())
+    }
+
+    /// Validates the configuration and creates an empty [`StateLog`] with it.
+    ///
+    /// # Errors
+    /// As [`validate`](Self::validate).
+    pub fn build(self) -> Result<StateLog> {
+        StateLog::new(self)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn default_is_valid_and_round_trips_json() {
+        let c = ColMapConfig::default();
+        c.validate().unwrap();
+        let s = serde_json::to_string(&c).unwrap();
+        let back: ColMapConfig = serde_json::from_str(&s).unwrap();
+        assert_eq!(c, back);
+        // Missing fields take the defaults.
+        let partial: ColMapConfig = serde_json::from_str(r#"{"u_free":0.6}"#).unwrap();
+        assert_eq!(partial.u_free, 0.6);
+        assert_eq!(partial.prior, 0.5);
+    }
+
+    #[test]
+    fn invalid_fields_are_named() {
+        let mut c = ColMapConfig {
+            u_free: 1.0,
+            ..Default::default()
+        };
+        assert!(matches!(
+            c.validate(),
+            Err(ColMapError::InvalidConfig {
+                field: "u_free",
+                ..
+            })
+        ));
+        c.u_free = 0.55;
+        c.robot_box.max[1] = -1.0;
+        assert!(matches!(
+            c.validate(),
+            Err(ColMapError::InvalidBox {
+                name: "robot_box",
+                ..
+            })
+        ));
+        c = ColMapConfig {
+            ntr_threshold: 0.7,
+            ..Default::default()
+        };
+        assert!(c.validate().is_err());
+        c = ColMapConfig {
+            resolution: f64::NAN,
+            ..Default::default()
+        };
+        assert!(c.validate().is_err());
+    }
+}

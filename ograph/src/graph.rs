@@ -1,0 +1,605 @@
+//! The OGraph: key-pose nodes along the trajectory, each with a sparse cylindrical submap.
+
+use std::time::Instant;
+
+use colmap::Label;
+use nalgebra::Point3;
+use rustc_hash::FxHashMap;
+use serde::{Deserialize, Serialize};
+use voxmap::{Voxel, VoxelKey};
+
+use crate::batch::{MapBatch, RESOLUTION_TOLERANCE};
+use crate::config::OGraphConfig;
+use crate::error::{OGraphError, Result};
+
+/// Identifier of a node: its index in creation (time) order.
+pub type NodeId = u32;
+
+/// The stored voxels of one `(x, y)` column, sorted by `z`.
+pub(crate) type Column = Vec<(i32, GraphVoxel)>;
+
+/// A key pose of the trajectory.
+///
+/// # Frames
+/// `position` in the world frame, metres.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Node {
+    /// The node's id (creation order).
+    pub id: NodeId,
+    /// Robot (`base_link`) position when the node was created.
+    pub position: Point3<f64>,
+    /// Time of that pose, seconds.
+    pub time: f64,
+    /// The graph cycle (update number, from 1) that created the node.
+    pub created_cycle: u64,
+    /// The last cycle in which a batch voxel fell into the node's region.
+    pub updated_cycle: u64,
+}
+
+/// One voxel of the graph: every layer of the newest distribution, its collision belief and
+/// label, and (in `voxel.observed`) whether the lidar ever saw it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct GraphVoxel {
+    /// Every map layer; an unobserved voxel (touched only by the robot) has
+    /// `observed == false` and the features of [`Voxel::unobserved`].
+    pub voxel: Voxel,
+    /// `p(TR)` from the collision map (0.5 prior where no state touched it).
+    pub collision_probability: f32,
+    /// The collision map's label.
+    pub label: Label,
+}
+
+impl GraphVoxel {
+    /// Whether the lidar saw this voxel.
+    pub fn observed(&self) -> bool {
+        self.voxel.observed
+    }
+}
+
+/// What one [`OGraph::update`] did and cost.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct UpdateReport {
+    /// The cycle number of this update (from 1).
+    pub cycle: u64,
+    /// Nodes created by this update.
+    pub new_nodes: usize,
+    /// Nodes in the graph after the update.
+    pub nodes: usize,
+    /// Nodes whose region received at least one batch voxel.
+    pub nodes_updated: usize,
+    /// Voxels in the batch.
+    pub batch_voxels: usize,
+    /// Batch voxels new to the graph.
+    pub inserted: usize,
+    /// Batch voxels that replaced a stored voxel (newest wins).
+    pub replaced: usize,
+    /// Batch voxels outside every node's region (not stored).
+    pub outside: usize,
+    /// Voxels in the graph after the update.
+    pub voxels: usize,
+    /// Wall time of the update, seconds.
+    pub seconds: f64,
+}
+
+/// Memory held by the graph.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct GraphMemory {
+    /// Nodes.
+    pub nodes: usize,
+    /// Edges.
+    pub edges: usize,
+    /// Distinct voxels stored.
+    pub voxels: usize,
+    /// Voxel columns (distinct `(x, y)`) stored.
+    pub columns: usize,
+    /// Approximate bytes held (allocations counted at capacity).
+    pub bytes: usize,
+}
+
+/// A grid hash of node positions in the horizontal plane: finding the nodes near a point
+/// visits only the cells around it, never every node.
+#[derive(Clone, Debug, Default)]
+struct NodeGrid {
+    cell: f64,
+    cells: FxHashMap<[i32; 2], Vec<NodeId>>,
+}
+
+impl NodeGrid {
+    fn new(cell: f64) -> Self {
+        Self {
+            cell,
+            cells: FxHashMap::default(),
+        }
+    }
+
+    fn cell_of(&self, x: f64, y: f64) -> [i32; 2] {
+        [
+            (x / self.cell).floor() as i32,
+            (y / self.cell).floor() as i32,
+        ]
+    }
+
+    fn insert(&mut self, id: NodeId, p: &Point3<f64>) {
+        let c = self.cell_of(p.x, p.y);
+        self.cells.entry(c).or_default().push(id);
+    }
+
+    /// Calls `f` with every node in the cells that can hold a node within horizontal
+    /// distance `radius` of `(x, y)` (a superset: callers check the distance).
+    fn for_each_near(&self, x: f64, y: f64, radius: f64, mut f: impl FnMut(NodeId)) {
+        let rings = (radius / self.cell).ceil() as i32;
+        let [cx, cy] = self.cell_of(x, y);
+        for dx in -rings..=rings {
+            for dy in -rings..=rings {
+                if let Some(ids) = self.cells.get(&[cx + dx, cy + dy]) {
+                    ids.iter().for_each(|&id| f(id));
+                }
+            }
+        }
+    }
+}
+
+/// The online data graph (paper §III-D): nodes at key poses at least `d_node` apart, edges in
+/// trajectory order, and the sparse submap of every node: the voxels in its padded cylinder,
+/// with all their layers, collision probability and observed flag.
+///
+/// Node submaps overlap (nodes are 0.5 m apart, cylinders 2.2 m in radius). The voxel-wise
+/// newest-wins update gives every node holding a voxel the same, newest value, so the graph
+/// stores each voxel once, in a column store keyed by `(x, y)`, and a node's submap is the
+/// set of stored voxels in its cylinder ([`submap`](Self::submap)). Only voxels inside some
+/// node's cylinder are stored: the graph never holds a global dense map, and an update costs
+/// time proportional to the batch.
+///
+/// # Examples
+/// ```
+/// use ograph::{BatchVoxel, MapBatch, OGraph, OGraphConfig};
+/// use colmap::Label;
+/// use voxmap::{Voxel, VoxelKey, na::Point3};
+///
+/// let mut graph = OGraph::new(OGraphConfig::default())?;
+/// // The robot drove 2 m along x; one ground voxel under it was seen and driven over.
+/// let poses: Vec<_> = (0..=8).map(|i| (0.5 * i as f64, Point3::new(0.25 * i as f64, 0.0, 0.0))).collect();
+/// let key = VoxelKey::new(5, 0, -3);
+/// let mut ground = Voxel::unobserved(key.center(0.1));
+/// ground.observed = true;
+/// ground.sample_count = 12;
+/// let voxel = BatchVoxel { voxel: Some(ground), collision_probability: 0.8, label: Label::Traversable };
+/// let batch = MapBatch::new(0.1, 4.0, vec![(key, voxel)], poses)?;
+/// let report = graph.update(&batch)?;
+/// assert_eq!(report.new_nodes, 5); // at x = 0, 0.5, 1.0, 1.5, 2.0
+/// assert_eq!(graph.get(&key).unwrap().label, Label::Traversable);
+/// assert_eq!(graph.submap(0)?.len(), 1);
+/// # Ok::<(), ograph::OGraphError>(())
+/// ```
+#[derive(Clone, Debug)]
+pub struct OGraph {
+    pub(crate) config: OGraphConfig,
+    pub(crate) nodes: Vec<Node>,
+    pub(crate) edges: Vec<(NodeId, NodeId)>,
+    pub(crate) columns: FxHashMap<[i32; 2], Column>,
+    pub(crate) voxel_count: usize,
+    pub(crate) cycle: u64,
+    pub(crate) last_node: Option<NodeId>,
+    pub(crate) last_time: Option<f64>,
+    grid: NodeGrid,
+}
+
+impl PartialEq for OGraph {
+    /// Equal content (the spatial index is derived from the nodes).
+    fn eq(&self, other: &Self) -> bool {
+        self.config == other.config
+            && self.nodes == other.nodes
+            && self.edges == other.edges
+            && self.voxel_count == other.voxel_count
+            && self.cycle == other.cycle
+            && self.last_node == other.last_node
+            && self.last_time == other.last_time
+            && self.columns == other.columns
+    }
+}
+
+impl OGraph {
+    /// An empty graph.
+    ///
+    /// # Errors
+    /// As [`OGraphConfig::validate`].
+    pub fn new(config: OGraphConfig) -> Result<Self> {
+        config.validate()?;
+        let cell = config.region_radius_m().max(config.node_distance_m);
+        Ok(Self {
+            config,
+            nodes: Vec::new(),
+            edges: Vec::new(),
+            columns: FxHashMap::default(),
+            voxel_count: 0,
+            cycle: 0,
+            last_node: None,
+            last_time: None,
+            grid: NodeGrid::new(cell),
+        })
+    }
+
+    /// Rebuilds a graph from stored parts (persistence), re-deriving the spatial index.
+    #[allow(clippy::too_many_arguments)] // the stored fields, one by one
+    pub(crate) fn from_parts(
+        config: OGraphConfig,
+        nodes: Vec<Node>,
+        edges: Vec<(NodeId, NodeId)>,
+        columns: FxHashMap<[i32; 2], Column>,
+        cycle: u64,
+        last_node: Option<NodeId>,
+        last_time: Option<f64>,
+    ) -> Result<Self> {
+        let mut g = Self::new(config)?;
+        for n in &nodes {
+            g.grid.insert(n.id, &n.position);
+        }
+        g.voxel_count = columns.values().map(Vec::len).sum();
+        g.nodes = nodes;
+        g.edges = edges;
+        g.columns = columns;
+        g.cycle = cycle;
+        g.last_node = last_node;
+        g.last_time = last_time;
+        Ok(g)
+    }
+
+    /// The configuration in use.
+    pub fn config(&self) -> &OGraphConfig {
+        &self.config
+    }
+
+    /// Every node, in id (creation) order.
+    pub fn nodes(&self) -> &[Node] {
+        &self.nodes
+    }
+
+    /// The node `id`.
+    ///
+    /// # Errors
+    /// [`OGraphError::UnknownNode`] if there is no such node.
+    pub fn node(&self, id: NodeId) -> Result<&Node> {
+        self.nodes.get(id as usize).ok_or(OGraphError::UnknownNode {
+            id,
+            nodes: self.nodes.len(),
+        })
+    }
+
+    /// The edges `(from, to)`: the node the robot was at when it allocated `to`, in
+    /// trajectory order.
+    pub fn edges(&self) -> &[(NodeId, NodeId)] {
+        &self.edges
+    }
+
+    /// Number of updates done (the current cycle number).
+    pub fn cycle(&self) -> u64 {
+        self.cycle
+    }
+
+    /// Number of distinct voxels stored.
+    pub fn voxel_count(&self) -> usize {
+        self.voxel_count
+    }
+
+    /// The time of the newest pose taken in, seconds.
+    pub fn last_time(&self) -> Option<f64> {
+        self.last_time
+    }
+
+    /// The stored voxel of `key`, if any.
+    pub fn get(&self, key: &VoxelKey) -> Option<&GraphVoxel> {
+        let col = self.columns.get(&[key.x, key.y])?;
+        col.binary_search_by_key(&key.z, |(z, _)| *z)
+            .ok()
+            .map(|i| &col[i].1)
+    }
+
+    /// Every stored voxel, sorted by key.
+    pub fn voxels(&self) -> Vec<(VoxelKey, GraphVoxel)> {
+        let mut cols: Vec<(&[i32; 2], &Column)> = self.columns.iter().collect();
+        cols.sort_unstable_by_key(|(c, _)| **c);
+        cols.into_iter()
+            .flat_map(|(c, col)| col.iter().map(|(z, v)| (VoxelKey::new(c[0], c[1], *z), *v)))
+            .collect()
+    }
+
+    /// The ids of the nodes whose region (padded cylinder) contains the centre of `key`,
+    /// in id order. Uses the spatial index.
+    pub fn nodes_containing(&self, key: &VoxelKey) -> Vec<NodeId> {
+        let c = key.center(self.config.resolution);
+        let mut ids = Vec::new();
+        self.grid
+            .for_each_near(c.x, c.y, self.config.region_radius_m(), |id| {
+                if self.in_region(&self.nodes[id as usize], &c) {
+                    ids.push(id);
+                }
+            });
+        ids.sort_unstable();
+        ids
+    }
+
+    /// The node nearest to `p` (3D distance) within `max_distance`, via the spatial index.
+    pub fn nearest_node(&self, p: &Point3<f64>, max_distance: f64) -> Option<NodeId> {
+        let mut best: Option<(f64, NodeId)> = None;
+        self.grid.for_each_near(p.x, p.y, max_distance, |id| {
+            let d = (self.nodes[id as usize].position - p).norm();
+            if d <= max_distance && best.is_none_or(|(bd, bid)| d < bd || (d == bd && id < bid)) {
+                best = Some((d, id));
+            }
+        });
+        best.map(|(_, id)| id)
+    }
+
+    /// Whether the point `c` lies in the padded cylinder of `node`.
+    pub(crate) fn in_region(&self, node: &Node, c: &Point3<f64>) -> bool {
+        let r = self.config.region_radius_m();
+        let (lo, hi) = self.config.region_z_m();
+        let (dx, dy) = (c.x - node.position.x, c.y - node.position.y);
+        dx * dx + dy * dy <= r * r && c.z >= node.position.z + lo && c.z <= node.position.z + hi
+    }
+
+    /// Calls `f` on every stored voxel in `node`'s cylinder whose key lies in `clip`
+    /// (inclusive), in key order.
+    pub(crate) fn for_each_in_region(
+        &self,
+        node: &Node,
+        clip: Option<(VoxelKey, VoxelKey)>,
+        mut f: impl FnMut(VoxelKey, &GraphVoxel),
+    ) {
+        let res = self.config.resolution;
+        let r = self.config.region_radius_m();
+        let (lo, hi) = self.config.region_z_m();
+        let p = node.position;
+        let kmin = VoxelKey::from_point(&Point3::new(p.x - r, p.y - r, p.z + lo), res);
+        let kmax = VoxelKey::from_point(&Point3::new(p.x + r, p.y + r, p.z + hi), res);
+        let (mut kmin, mut kmax) = (kmin, kmax);
+        if let Some((a, b)) = clip {
+            kmin = VoxelKey::new(kmin.x.max(a.x), kmin.y.max(a.y), kmin.z.max(a.z));
+            kmax = VoxelKey::new(kmax.x.min(b.x), kmax.y.min(b.y), kmax.z.min(b.z));
+        }
+        for x in kmin.x..=kmax.x {
+            let cx = (f64::from(x) + 0.5) * res - p.x;
+            for y in kmin.y..=kmax.y {
+                let cy = (f64::from(y) + 0.5) * res - p.y;
+                if cx * cx + cy * cy > r * r {
+                    continue;
+                }
+                let Some(col) = self.columns.get(&[x, y]) else {
+                    continue;
+                };
+                let start = col.partition_point(|(z, _)| *z < kmin.z);
+                for (z, v) in &col[start..] {
+                    if *z > kmax.z {
+                        break;
+                    }
+                    let cz = (f64::from(*z) + 0.5) * res;
+                    if cz >= p.z + lo && cz <= p.z + hi {
+                        f(VoxelKey::new(x, y, *z), v);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The submap of node `id`: every stored voxel in its padded cylinder, sorted by key.
+    ///
+    /// # Errors
+    /// [`OGraphError::UnknownNode`] if there is no such node.
+    pub fn submap(&self, id: NodeId) -> Result<Vec<(VoxelKey, GraphVoxel)>> {
+        let node = *self.node(id)?;
+        let mut out = Vec::new();
+        self.for_each_in_region(&node, None, |k, v| out.push((k, *v)));
+        Ok(out)
+    }
+
+    /// Folds a map batch into the graph (paper §III-D.2): (a) allocates new nodes for the
+    /// batch's poses in time order, a node wherever the robot is at least `d_node` from every
+    /// node; (b) updates every node whose region overlaps the batch, voxel-wise, newest wins.
+    ///
+    /// A batch voxel seen by the lidar replaces the stored voxel; one only the robot touched
+    /// (`voxel: None`) updates the collision belief of a stored voxel, or enters as an
+    /// unobserved voxel. Batch voxels outside every node's region are not stored.
+    ///
+    /// # Errors
+    /// [`OGraphError::ResolutionMismatch`]; [`OGraphError::OutOfOrder`] if the batch's poses or
+    /// end are older than the newest pose taken in. On error nothing changes.
+    pub fn update(&mut self, batch: &MapBatch) -> Result<UpdateReport> {
+        let start = Instant::now();
+        let res = self.config.resolution;
+        if (batch.resolution() - res).abs() > RESOLUTION_TOLERANCE {
+            return Err(OGraphError::ResolutionMismatch {
+                what: "map batch",
+                expected: res,
+                found: batch.resolution(),
+            });
+        }
+        if let Some(last) = self.last_time {
+            let first = batch.poses().first().map_or(batch.t_end(), |p| p.0);
+            if first < last || batch.t_end() < last {
+                return Err(OGraphError::OutOfOrder {
+                    what: "map batch",
+                    time: first.min(batch.t_end()),
+                    last,
+                });
+            }
+        }
+        self.cycle += 1;
+        let cycle = self.cycle;
+        let nodes_before = self.nodes.len();
+        for &(t, p) in batch.poses() {
+            self.visit(t, p, cycle);
+        }
+        self.last_time = Some(
+            self.last_time
+                .map_or(batch.t_end(), |l| l.max(batch.t_end())),
+        );
+
+        let mut report = UpdateReport {
+            cycle,
+            new_nodes: self.nodes.len() - nodes_before,
+            batch_voxels: batch.len(),
+            ..Default::default()
+        };
+        let r = self.config.region_radius_m();
+        let (lo, hi) = self.config.region_z_m();
+        let Self {
+            nodes,
+            columns,
+            grid,
+            voxel_count,
+            ..
+        } = self;
+        let mut touched = vec![false; nodes.len()];
+        let mut candidates: Vec<NodeId> = Vec::new();
+        let mut inside: Vec<usize> = Vec::new();
+        let voxels = batch.voxels();
+        let mut i = 0;
+        while i < voxels.len() {
+            // One (x, y) column of the batch at a time (keys are sorted by x, y, z).
+            let (kx, ky) = (voxels[i].0.x, voxels[i].0.y);
+            let mut j = i;
+            while j < voxels.len() && voxels[j].0.x == kx && voxels[j].0.y == ky {
+                j += 1;
+            }
+            let (cx, cy) = ((f64::from(kx) + 0.5) * res, (f64::from(ky) + 0.5) * res);
+            candidates.clear();
+            grid.for_each_near(cx, cy, r, |id| {
+                let p = nodes[id as usize].position;
+                let (dx, dy) = (cx - p.x, cy - p.y);
+                if dx * dx + dy * dy <= r * r {
+                    candidates.push(id);
+                }
+            });
+            if candidates.is_empty() {
+                report.outside += j - i;
+                i = j;
+                continue;
+            }
+            inside.clear();
+            for (idx, (key, _)) in voxels[i..j].iter().enumerate() {
+                let cz = (f64::from(key.z) + 0.5) * res;
+                let mut any = false;
+                for &id in &candidates {
+                    let nz = nodes[id as usize].position.z;
+                    if cz >= nz + lo && cz <= nz + hi {
+                        any = true;
+                        touched[id as usize] = true;
+                    }
+                }
+                if any {
+                    inside.push(i + idx);
+                }
+            }
+            report.outside += (j - i) - inside.len();
+            if inside.is_empty() {
+                i = j;
+                continue;
+            }
+            let col = columns.entry([kx, ky]).or_default();
+            for &at_batch in &inside {
+                let (key, bv) = &voxels[at_batch];
+                match col.binary_search_by_key(&key.z, |(z, _)| *z) {
+                    Ok(at) => {
+                        let g = &mut col[at].1;
+                        if let Some(v) = bv.voxel {
+                            g.voxel = v;
+                        }
+                        g.collision_probability = bv.collision_probability;
+                        g.label = bv.label;
+                        report.replaced += 1;
+                    }
+                    Err(at) => {
+                        let voxel = bv
+                            .voxel
+                            .unwrap_or_else(|| Voxel::unobserved(key.center(res)));
+                        // Columns are short (a few voxels): grow them exactly, no spare slots.
+                        col.reserve_exact(1);
+                        col.insert(
+                            at,
+                            (
+                                key.z,
+                                GraphVoxel {
+                                    voxel,
+                                    collision_probability: bv.collision_probability,
+                                    label: bv.label,
+                                },
+                            ),
+                        );
+                        *voxel_count += 1;
+                        report.inserted += 1;
+                    }
+                }
+            }
+            i = j;
+        }
+        for (node, t) in nodes.iter_mut().zip(&touched) {
+            if *t {
+                node.updated_cycle = cycle;
+                report.nodes_updated += 1;
+            }
+        }
+        report.nodes = self.nodes.len();
+        report.voxels = self.voxel_count;
+        report.seconds = start.elapsed().as_secs_f64();
+        Ok(report)
+    }
+
+    /// Takes one robot position: allocates a node if it is at least `d_node` from every node.
+    fn visit(&mut self, time: f64, p: Point3<f64>, cycle: u64) {
+        let d = self.config.node_distance_m;
+        let mut nearest: Option<(f64, NodeId)> = None;
+        self.grid.for_each_near(p.x, p.y, d, |id| {
+            let dist = (self.nodes[id as usize].position - p).norm();
+            if dist < d && nearest.is_none_or(|(bd, bid)| dist < bd || (dist == bd && id < bid)) {
+                nearest = Some((dist, id));
+            }
+        });
+        match nearest {
+            Some((_, id)) => self.last_node = Some(id),
+            None => {
+                let id = self.nodes.len() as NodeId;
+                self.nodes.push(Node {
+                    id,
+                    position: p,
+                    time,
+                    created_cycle: cycle,
+                    updated_cycle: cycle,
+                });
+                self.grid.insert(id, &p);
+                if let Some(prev) = self.last_node {
+                    self.edges.push((prev, id));
+                }
+                self.last_node = Some(id);
+            }
+        }
+    }
+
+    /// Memory held: counts and approximate bytes.
+    pub fn memory(&self) -> GraphMemory {
+        use std::mem::size_of;
+        let column_bytes: usize = self
+            .columns
+            .values()
+            .map(|c| c.capacity() * size_of::<(i32, GraphVoxel)>())
+            .sum();
+        let index_bytes: usize = self
+            .grid
+            .cells
+            .values()
+            .map(|v| size_of::<[i32; 2]>() + size_of::<Vec<NodeId>>() + v.capacity() * 4)
+            .sum();
+        let bytes = size_of::<Self>()
+            + self.nodes.capacity() * size_of::<Node>()
+            + self.edges.capacity() * size_of::<(NodeId, NodeId)>()
+            + self.columns.capacity() * (size_of::<[i32; 2]>() + size_of::<Column>() + 1)
+            + column_bytes
+            + index_bytes;
+        GraphMemory {
+            nodes: self.nodes.len(),
+            edges: self.edges.len(),
+            voxels: self.voxel_count,
+            columns: self.columns.len(),
+            bytes,
+        }
+    }
+}

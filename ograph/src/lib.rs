@@ -1,0 +1,22 @@
+#![doc = include_str!("../README.md")]
+
+mod batch;
+mod config;
+mod error;
+mod graph;
+mod persist;
+mod samples;
+
+pub use batch::{BatchVoxel, MapBatch, SnapshotBuffer, SnapshotInfo};
+pub use config::{OGraphConfig, VoxelFilter};
+pub use error::{OGraphError, Result};
+pub use graph::{GraphMemory, GraphVoxel, Node, NodeId, OGraph, UpdateReport};
+pub use persist::FORMAT_VERSION;
+pub use samples::{TrainingSample, TrainingSet};
+
+/// The collision-map label type (re-exported from `colmap`).
+pub use colmap::Label;
+/// The math crate of this API (re-exported from `voxmap`).
+pub use voxmap::na;
+/// The voxel types of the submaps (re-exported from `voxmap`).
+pub use voxmap::{FeatureSet, Voxel, VoxelKey};
