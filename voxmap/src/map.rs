@@ -72,18 +72,6 @@ impl IntegrationStats {
     pub fn skipped(&self) -> usize {
         self.skipped_non_finite + self.skipped_zero_length + self.skipped_bad_return_number
     }
-
-    fn add(&mut self, o: &IntegrationStats) {
-        self.rays += o.rays;
-        self.integrated += o.integrated;
-        self.truncated += o.truncated;
-        self.secondary += o.secondary;
-        self.secondary_out_of_range += o.secondary_out_of_range;
-        self.skipped_non_finite += o.skipped_non_finite;
-        self.skipped_zero_length += o.skipped_zero_length;
-        self.skipped_bad_return_number += o.skipped_bad_return_number;
-        self.voxel_updates += o.voxel_updates;
-    }
 }
 
 /// Memory held by a map.
@@ -152,11 +140,6 @@ impl Params {
 /// Inclusive chunk-key bounds of a local map.
 pub(crate) type ChunkBounds = Option<(ChunkKey, ChunkKey)>;
 
-/// Kind of one voxel update.
-const KIND_MISS: u64 = 0;
-const KIND_HIT: u64 = 1;
-const KIND_SECONDARY: u64 = 2;
-
 /// How one valid ray is integrated.
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum RayPlan {
@@ -191,31 +174,48 @@ enum RayPlan {
 /// let free = map.voxel_at(&Point3::new(1.5, -0.25, 0.27)).unwrap();
 /// assert!(free.log_odds < 0.0);
 /// ```
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct VoxelMap {
     config: VoxMapConfig,
     params: Params,
-    chunks: Vec<Chunk>,
-    chunk_keys: Vec<ChunkKey>,
-    index: FxHashMap<ChunkKey, usize>,
+    /// Chunks, sharded by [`shard_of`]: integration runs one thread per shard, each walking
+    /// every ray and updating only its own chunks, so every voxel sees its updates in ray order
+    /// whatever the thread count.
+    shards: Vec<Shard>,
     /// Inclusive chunk-key bounds of the local map, once a centre is set.
     bounds: Option<(ChunkKey, ChunkKey)>,
     center: Option<Point3<f64>>,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
-impl Clone for VoxelMap {
-    fn clone(&self) -> Self {
-        Self {
-            config: self.config.clone(),
-            params: self.params,
-            chunks: self.chunks.clone(),
-            chunk_keys: self.chunk_keys.clone(),
-            index: self.index.clone(),
-            bounds: self.bounds,
-            center: self.center,
-            pool: self.pool.clone(),
-        }
+/// One shard of the chunk store: an arena of chunks and its index.
+#[derive(Debug, Clone, Default)]
+struct Shard {
+    chunks: Vec<Chunk>,
+    keys: Vec<ChunkKey>,
+    index: FxHashMap<ChunkKey, usize>,
+}
+
+impl Shard {
+    fn get(&self, c: &ChunkKey) -> Option<&Chunk> {
+        self.index.get(c).map(|&i| &self.chunks[i])
+    }
+
+    fn insert(&mut self, k: ChunkKey, c: Chunk) {
+        self.index.insert(k, self.chunks.len());
+        self.chunks.push(c);
+        self.keys.push(k);
+    }
+}
+
+/// The shard owning chunk `c` among `n`: neighbouring chunks alternate, so every ray's work
+/// spreads over all shards.
+#[inline]
+fn shard_of(c: ChunkKey, n: usize) -> usize {
+    if n == 1 {
+        0
+    } else {
+        (c.x as i64 + c.y as i64 + c.z as i64).rem_euclid(n as i64) as usize
     }
 }
 
@@ -240,12 +240,15 @@ impl VoxelMap {
         } else {
             None
         };
+        let shards = match &pool {
+            Some(p) => p.current_num_threads(),
+            None => rayon::current_num_threads(),
+        }
+        .max(1);
         Ok(Self {
             params: Params::new(&config),
             config,
-            chunks: Vec::new(),
-            chunk_keys: Vec::new(),
-            index: FxHashMap::default(),
+            shards: vec![Shard::default(); shards],
             bounds: None,
             center: None,
             pool,
@@ -297,14 +300,45 @@ impl VoxelMap {
     /// batch (same origin), or behind the origin if there is none. Bad samples are skipped and
     /// counted. The result is bit-identical for any thread count.
     pub fn integrate(&mut self, rays: &[Ray]) -> IntegrationStats {
-        let threads = self.threads();
-        if threads <= 1 || rays.len() < 4096 {
-            return self.integrate_sequential(rays);
-        }
-        match self.pool.clone() {
-            Some(pool) => pool.install(|| self.integrate_parallel(rays, threads)),
-            None => self.integrate_parallel(rays, threads),
-        }
+        let params = self.params;
+        let layers = self.config.layers;
+        let bounds = self.bounds;
+        let n = self.shards.len();
+        let run = |(t, shard): (usize, &mut Shard)| {
+            integrate_shard(&params, layers, bounds, rays, t, n, shard)
+        };
+        let results: Vec<(IntegrationStats, u64)> = if n == 1 || rays.len() < 1024 {
+            self.shards.iter_mut().enumerate().map(run).collect()
+        } else {
+            match self.pool.clone() {
+                Some(pool) => {
+                    pool.install(|| self.shards.par_iter_mut().enumerate().map(run).collect())
+                }
+                None => self.shards.par_iter_mut().enumerate().map(run).collect(),
+            }
+        };
+        let mut stats = results.first().map(|r| r.0).unwrap_or(IntegrationStats {
+            rays: rays.len(),
+            ..Default::default()
+        });
+        stats.voxel_updates = results.iter().map(|r| r.1).sum();
+        stats
+    }
+
+    /// The chunk `c`, if allocated.
+    fn chunk(&self, c: &ChunkKey) -> Option<&Chunk> {
+        self.shards[shard_of(*c, self.shards.len())].get(c)
+    }
+
+    /// Every allocated chunk, unsorted.
+    fn chunks_unsorted(&self) -> impl Iterator<Item = (ChunkKey, &Chunk)> {
+        self.shards
+            .iter()
+            .flat_map(|s| s.keys.iter().copied().zip(s.chunks.iter()))
+    }
+
+    fn chunk_count(&self) -> usize {
+        self.shards.iter().map(|s| s.chunks.len()).sum()
     }
 }
 
@@ -364,6 +398,71 @@ fn chunk_in_bounds(bounds: &Option<(ChunkKey, ChunkKey)>, c: ChunkKey) -> bool {
     }
 }
 
+/// Integrates `rays` into the chunks of shard `t` of `n`: walks every ray, applies the updates
+/// of voxels whose chunk this shard owns. Returns the ray statistics and the updates applied.
+fn integrate_shard(
+    params: &Params,
+    layers: crate::LayerConfig,
+    bounds: ChunkBounds,
+    rays: &[Ray],
+    t: usize,
+    n: usize,
+    shard: &mut Shard,
+) -> (IntegrationStats, u64) {
+    let mut stats = IntegrationStats {
+        rays: rays.len(),
+        ..Default::default()
+    };
+    let mut loc = Locator {
+        chunks: &mut shard.chunks,
+        keys: &mut shard.keys,
+        index: &mut shard.index,
+        bounds,
+        layers,
+        shard: t,
+        shards: n,
+        cur: None,
+        idx: usize::MAX,
+    };
+    let mut updates = 0u64;
+    for i in 0..rays.len() {
+        let plan = plan_ray(params, rays, i, &mut stats);
+        let ray = &rays[i];
+        match plan {
+            RayPlan::Full | RayPlan::Truncated(_) => {
+                let end = match plan {
+                    RayPlan::Truncated(e) => e,
+                    _ => ray.end,
+                };
+                walk_segment(&ray.origin, &end, params.inv_res, |k| {
+                    if let Some(chunk) = loc.locate(k) {
+                        updates += 1;
+                        apply_miss(params, chunk, k.index_in_chunk(), k, ray);
+                    }
+                });
+                let k = VoxelKey::from_point(&end, params.res);
+                if let Some(chunk) = loc.locate(k) {
+                    updates += 1;
+                    if plan == RayPlan::Full {
+                        apply_hit(params, chunk, k.index_in_chunk(), k, ray);
+                    } else {
+                        apply_miss(params, chunk, k.index_in_chunk(), k, ray);
+                    }
+                }
+            }
+            RayPlan::Secondary(range) => {
+                let k = VoxelKey::from_point(&ray.end, params.res);
+                if let Some(chunk) = loc.locate(k) {
+                    updates += 1;
+                    apply_secondary(chunk, k.index_in_chunk(), range);
+                }
+            }
+            RayPlan::Skip => {}
+        }
+    }
+    (stats, updates)
+}
+
 /// Finds (or allocates) the chunk of a voxel, caching the last chunk: consecutive voxels of a
 /// ray walk mostly share one.
 struct Locator<'a> {
@@ -372,6 +471,8 @@ struct Locator<'a> {
     index: &'a mut FxHashMap<ChunkKey, usize>,
     bounds: ChunkBounds,
     layers: crate::LayerConfig,
+    shard: usize,
+    shards: usize,
     cur: Option<ChunkKey>,
     idx: usize,
 }
@@ -383,228 +484,26 @@ impl Locator<'_> {
         let ck = k.chunk();
         if self.cur != Some(ck) {
             self.cur = Some(ck);
-            self.idx = if chunk_in_bounds(&self.bounds, ck) {
-                match self.index.get(&ck) {
-                    Some(&i) => i,
-                    None => {
-                        self.chunks.push(Chunk::new(&self.layers));
-                        self.keys.push(ck);
-                        self.index.insert(ck, self.chunks.len() - 1);
-                        self.chunks.len() - 1
+            self.idx =
+                if shard_of(ck, self.shards) == self.shard && chunk_in_bounds(&self.bounds, ck) {
+                    match self.index.get(&ck) {
+                        Some(&i) => i,
+                        None => {
+                            self.chunks.push(Chunk::new(&self.layers));
+                            self.keys.push(ck);
+                            self.index.insert(ck, self.chunks.len() - 1);
+                            self.chunks.len() - 1
+                        }
                     }
-                }
-            } else {
-                usize::MAX
-            };
+                } else {
+                    usize::MAX
+                };
         }
         self.chunks.get_mut(self.idx)
     }
 }
 
-/// Visits the voxel updates of one planned ray: `(key, kind)` in order.
-#[inline]
-fn for_each_update(params: &Params, ray: &Ray, plan: RayPlan, mut f: impl FnMut(VoxelKey, u64)) {
-    let inv = params.inv_res;
-    match plan {
-        RayPlan::Full => {
-            walk_segment(&ray.origin, &ray.end, inv, |k| f(k, KIND_MISS));
-            f(VoxelKey::from_point(&ray.end, params.res), KIND_HIT);
-        }
-        RayPlan::Truncated(end) => {
-            walk_segment(&ray.origin, &end, inv, |k| f(k, KIND_MISS));
-            f(VoxelKey::from_point(&end, params.res), KIND_MISS);
-        }
-        RayPlan::Secondary(_) => f(VoxelKey::from_point(&ray.end, params.res), KIND_SECONDARY),
-        RayPlan::Skip => {}
-    }
-}
-
 impl VoxelMap {
-    fn in_bounds(&self, c: ChunkKey) -> bool {
-        chunk_in_bounds(&self.bounds, c)
-    }
-
-    fn chunk_index_or_insert(&mut self, c: ChunkKey) -> usize {
-        if let Some(&i) = self.index.get(&c) {
-            return i;
-        }
-        let i = self.chunks.len();
-        self.chunks.push(Chunk::new(&self.config.layers));
-        self.chunk_keys.push(c);
-        self.index.insert(c, i);
-        i
-    }
-
-    fn integrate_sequential(&mut self, rays: &[Ray]) -> IntegrationStats {
-        let mut stats = IntegrationStats {
-            rays: rays.len(),
-            ..Default::default()
-        };
-        let params = self.params;
-        let layers = self.config.layers;
-        let mut loc = Locator {
-            chunks: &mut self.chunks,
-            keys: &mut self.chunk_keys,
-            index: &mut self.index,
-            bounds: self.bounds,
-            layers,
-            cur: None,
-            idx: usize::MAX,
-        };
-        let mut updates = 0u64;
-        for i in 0..rays.len() {
-            let plan = plan_ray(&params, rays, i, &mut stats);
-            let ray = &rays[i];
-            match plan {
-                RayPlan::Full | RayPlan::Truncated(_) => {
-                    let end = match plan {
-                        RayPlan::Truncated(e) => e,
-                        _ => ray.end,
-                    };
-                    walk_segment(&ray.origin, &end, params.inv_res, |k| {
-                        if let Some(chunk) = loc.locate(k) {
-                            updates += 1;
-                            apply_miss(&params, chunk, k.index_in_chunk(), k, ray);
-                        }
-                    });
-                    let k = VoxelKey::from_point(&end, params.res);
-                    if let Some(chunk) = loc.locate(k) {
-                        updates += 1;
-                        if plan == RayPlan::Full {
-                            apply_hit(&params, chunk, k.index_in_chunk(), k, ray);
-                        } else {
-                            apply_miss(&params, chunk, k.index_in_chunk(), k, ray);
-                        }
-                    }
-                }
-                RayPlan::Secondary(range) => {
-                    let k = VoxelKey::from_point(&ray.end, params.res);
-                    if let Some(chunk) = loc.locate(k) {
-                        updates += 1;
-                        apply_secondary(chunk, k.index_in_chunk(), range);
-                    }
-                }
-                RayPlan::Skip => {}
-            }
-        }
-        stats.voxel_updates = updates;
-        stats
-    }
-
-    fn integrate_parallel(&mut self, rays: &[Ray], threads: usize) -> IntegrationStats {
-        let slice_len = rays.len().div_ceil(threads * 2).max(1);
-        let this = &*self;
-        // Phase 1: walk every ray once, bucketing its updates by chunk, in ray order per slice.
-        /// Per slice: chunk → slot, and each slot's chunk and update list in ray order.
-        struct Buckets {
-            slots: FxHashMap<ChunkKey, usize>,
-            lists: Vec<Vec<u64>>,
-        }
-        let parts: Vec<(IntegrationStats, Buckets)> = (0..rays.len().div_ceil(slice_len))
-            .into_par_iter()
-            .map(|s| {
-                let lo = s * slice_len;
-                let hi = (lo + slice_len).min(rays.len());
-                let mut stats = IntegrationStats {
-                    rays: hi - lo,
-                    ..Default::default()
-                };
-                let mut b = Buckets {
-                    slots: FxHashMap::default(),
-                    lists: Vec::new(),
-                };
-                // One hash lookup per run of voxels in the same chunk.
-                let mut cur: Option<ChunkKey> = None;
-                let mut slot = usize::MAX;
-                let bounds = this.bounds;
-                for i in lo..hi {
-                    let plan = plan_ray(&this.params, rays, i, &mut stats);
-                    if plan == RayPlan::Skip {
-                        continue;
-                    }
-                    for_each_update(&this.params, &rays[i], plan, |k, kind| {
-                        let ck = k.chunk();
-                        if cur != Some(ck) {
-                            cur = Some(ck);
-                            slot = if chunk_in_bounds(&bounds, ck) {
-                                let n = b.lists.len();
-                                let s = *b.slots.entry(ck).or_insert(n);
-                                if s == n {
-                                    b.lists.push(Vec::new());
-                                }
-                                s
-                            } else {
-                                usize::MAX
-                            };
-                        }
-                        if let Some(l) = b.lists.get_mut(slot) {
-                            l.push(((i as u64) << 16) | ((k.index_in_chunk() as u64) << 2) | kind);
-                        }
-                    });
-                }
-                (stats, b)
-            })
-            .collect();
-        // Phase 2: allocate chunks (sorted, so the arena layout is deterministic), then apply
-        // each chunk's updates in slice order = ray order, chunks in parallel.
-        let mut keys: Vec<ChunkKey> = parts
-            .iter()
-            .flat_map(|(_, b)| b.slots.keys().copied())
-            .collect();
-        keys.sort_unstable();
-        keys.dedup();
-        let mut work: Vec<(usize, ChunkKey)> = keys
-            .iter()
-            .map(|&k| (self.chunk_index_or_insert(k), k))
-            .collect();
-        work.sort_unstable();
-        let mut stats = IntegrationStats::default();
-        for (s, _) in &parts {
-            stats.add(s);
-        }
-        let params = self.params;
-        let mut slots: Vec<Option<&mut Chunk>> = self.chunks.iter_mut().map(Some).collect();
-        let jobs: Vec<(&mut Chunk, ChunkKey)> = work
-            .iter()
-            .filter_map(|&(i, k)| slots[i].take().map(|c| (c, k)))
-            .collect();
-        let updates: u64 = jobs
-            .into_par_iter()
-            .map(|(chunk, ck)| {
-                let mut n = 0u64;
-                for (_, b) in &parts {
-                    let Some(&slot) = b.slots.get(&ck) else {
-                        continue;
-                    };
-                    let list = &b.lists[slot];
-                    for &e in list {
-                        let i = (e >> 16) as usize;
-                        let local = ((e >> 2) & 0x3fff) as usize;
-                        let kind = e & 3;
-                        let r = &rays[i];
-                        let plan = match kind {
-                            KIND_SECONDARY => {
-                                let range = match i.checked_sub(1).map(|j| &rays[j]) {
-                                    Some(p) if p.return_number == 1 && p.origin == r.origin => {
-                                        (r.end - p.end).norm()
-                                    }
-                                    _ => (r.end - r.origin).norm(),
-                                };
-                                RayPlan::Secondary(range as f32)
-                            }
-                            _ => RayPlan::Full,
-                        };
-                        apply(&params, chunk, ck.voxel(local), kind, r, plan);
-                        n += 1;
-                    }
-                }
-                n
-            })
-            .sum();
-        stats.voxel_updates = updates;
-        stats
-    }
-
     /// Sets the robot-centric local-map centre and releases every chunk wholly outside the
     /// bounds. Returns the number of chunks released. Does nothing but record the centre when
     /// the map is unbounded (`local_half_extents = None`).
@@ -620,45 +519,53 @@ impl VoxelMap {
         let lo = VoxelKey::from_point(&(center - Vector3::from(h)), res).chunk();
         let hi = VoxelKey::from_point(&(center + Vector3::from(h)), res).chunk();
         self.bounds = Some((lo, hi));
+        let bounds = self.bounds;
         let mut released = 0;
-        let mut i = 0;
-        while i < self.chunks.len() {
-            if self.in_bounds(self.chunk_keys[i]) {
-                i += 1;
-                continue;
+        for shard in &mut self.shards {
+            let mut i = 0;
+            while i < shard.chunks.len() {
+                if chunk_in_bounds(&bounds, shard.keys[i]) {
+                    i += 1;
+                    continue;
+                }
+                let key = shard.keys[i];
+                shard.index.remove(&key);
+                shard.chunks.swap_remove(i);
+                shard.keys.swap_remove(i);
+                if i < shard.chunks.len() {
+                    shard.index.insert(shard.keys[i], i);
+                }
+                released += 1;
             }
-            let key = self.chunk_keys[i];
-            self.index.remove(&key);
-            self.chunks.swap_remove(i);
-            self.chunk_keys.swap_remove(i);
-            if i < self.chunks.len() {
-                self.index.insert(self.chunk_keys[i], i);
-            }
-            released += 1;
         }
         released
     }
 
     /// Removes every voxel (the local-map centre is kept).
     pub fn clear(&mut self) {
-        self.chunks.clear();
-        self.chunk_keys.clear();
-        self.index.clear();
+        for s in &mut self.shards {
+            *s = Shard::default();
+        }
     }
 
     /// Memory held: chunks, voxels with data, bytes.
     pub fn memory(&self) -> MemoryReport {
         let voxels = self
-            .chunks
-            .iter()
-            .map(|c| (0..CHUNK_VOXELS).filter(|&i| c.has_data(i)).count())
+            .chunks_unsorted()
+            .map(|(_, c)| (0..CHUNK_VOXELS).filter(|&i| c.has_data(i)).count())
             .sum();
-        let layer_bytes: usize = self.chunks.iter().map(Chunk::bytes).sum();
-        let index_bytes = self.index.capacity() * (std::mem::size_of::<(ChunkKey, usize)>() + 1)
-            + self.chunk_keys.capacity() * std::mem::size_of::<ChunkKey>()
-            + self.chunks.capacity() * std::mem::size_of::<Chunk>();
+        let layer_bytes: usize = self.chunks_unsorted().map(|(_, c)| c.bytes()).sum();
+        let index_bytes: usize = self
+            .shards
+            .iter()
+            .map(|s| {
+                s.index.capacity() * (std::mem::size_of::<(ChunkKey, usize)>() + 1)
+                    + s.keys.capacity() * std::mem::size_of::<ChunkKey>()
+                    + s.chunks.capacity() * std::mem::size_of::<Chunk>()
+            })
+            .sum();
         MemoryReport {
-            chunks: self.chunks.len(),
+            chunks: self.chunk_count(),
             voxels,
             bytes: layer_bytes + index_bytes,
             bytes_per_voxel: self.config.layers.bytes_per_voxel(),
@@ -712,8 +619,7 @@ impl VoxelMap {
 
     /// The voxel `key`, if it holds a measurement.
     pub fn voxel(&self, key: VoxelKey) -> Option<Voxel> {
-        let &ci = self.index.get(&key.chunk())?;
-        let chunk = &self.chunks[ci];
+        let chunk = self.chunk(&key.chunk())?;
         let i = key.index_in_chunk();
         chunk.has_data(i).then(|| self.decode(chunk, i, key))
     }
@@ -733,24 +639,22 @@ impl VoxelMap {
         let range_chunks = span(clo.x, chi.x)
             .saturating_mul(span(clo.y, chi.y))
             .saturating_mul(span(clo.z, chi.z));
-        let mut chunk_ids: Vec<(ChunkKey, usize)> = if range_chunks <= self.chunks.len() as u64 {
+        let mut chunk_ids: Vec<(ChunkKey, &Chunk)> = if range_chunks <= self.chunk_count() as u64 {
             let mut v = Vec::new();
             for x in clo.x..=chi.x {
                 for y in clo.y..=chi.y {
                     for z in clo.z..=chi.z {
                         let c = ChunkKey { x, y, z };
-                        if let Some(&i) = self.index.get(&c) {
-                            v.push((c, i));
+                        if let Some(chunk) = self.chunk(&c) {
+                            v.push((c, chunk));
                         }
                     }
                 }
             }
             v
         } else {
-            self.chunk_keys
-                .iter()
-                .enumerate()
-                .filter(|(_, c)| {
+            self.chunks_unsorted()
+                .filter(|(c, _)| {
                     c.x >= clo.x
                         && c.x <= chi.x
                         && c.y >= clo.y
@@ -758,13 +662,11 @@ impl VoxelMap {
                         && c.z >= clo.z
                         && c.z <= chi.z
                 })
-                .map(|(i, c)| (*c, i))
                 .collect()
         };
-        chunk_ids.sort_unstable();
+        chunk_ids.sort_unstable_by_key(|(k, _)| *k);
         let mut out = Vec::new();
-        for (ck, ci) in chunk_ids {
-            let chunk = &self.chunks[ci];
+        for (ck, chunk) in chunk_ids {
             for i in 0..CHUNK_VOXELS {
                 if !chunk.has_data(i) {
                     continue;
@@ -828,8 +730,7 @@ impl VoxelMap {
     /// Every voxel holding a measurement, sorted by key.
     pub fn voxels(&self) -> Vec<(VoxelKey, Voxel)> {
         let mut out = Vec::new();
-        for (ci, chunk) in self.chunks.iter().enumerate() {
-            let ck = self.chunk_keys[ci];
+        for (ck, chunk) in self.chunks_unsorted() {
             for i in 0..CHUNK_VOXELS {
                 if chunk.has_data(i) {
                     let k = ck.voxel(i);
@@ -857,12 +758,7 @@ impl VoxelMap {
     }
 
     pub(crate) fn raw_parts(&self) -> (Vec<(ChunkKey, &Chunk)>, ChunkBounds) {
-        let mut v: Vec<(ChunkKey, &Chunk)> = self
-            .chunk_keys
-            .iter()
-            .copied()
-            .zip(self.chunks.iter())
-            .collect();
+        let mut v: Vec<(ChunkKey, &Chunk)> = self.chunks_unsorted().collect();
         v.sort_unstable_by_key(|(k, _)| *k);
         (v, self.bounds)
     }
@@ -874,11 +770,16 @@ impl VoxelMap {
         center: Option<Point3<f64>>,
     ) -> Result<Self> {
         let mut map = Self::new(config)?;
+        let n = map.shards.len();
         for (k, c) in chunks {
-            let i = map.chunks.len();
-            map.chunks.push(c);
-            map.chunk_keys.push(k);
-            map.index.insert(k, i);
+            if map.chunk(&k).is_some() {
+                return Err(VoxMapError::InvalidConfig {
+                    field: "chunks",
+                    value: format!("{k:?}"),
+                    reason: "duplicate chunk in saved map",
+                });
+            }
+            map.shards[shard_of(k, n)].insert(k, c);
         }
         map.bounds = bounds;
         map.center = center;
@@ -906,22 +807,6 @@ fn encode_mean(p: &Vector3<f64>, corner: Point3<f64>, res: f64) -> [u16; 3] {
 fn clamp_add(occ: f32, delta: f32, p: &Params) -> f32 {
     let base = if occ.is_nan() { 0.0 } else { occ };
     (base + delta).clamp(p.min_l, p.max_l)
-}
-
-/// Applies one voxel update. The same functions serve the sequential and the parallel paths,
-/// which is what makes them bit-identical.
-#[inline(always)]
-fn apply(p: &Params, chunk: &mut Chunk, key: VoxelKey, kind: u64, ray: &Ray, plan: RayPlan) {
-    let i = key.index_in_chunk();
-    match kind {
-        KIND_MISS => apply_miss(p, chunk, i, key, ray),
-        KIND_HIT => apply_hit(p, chunk, i, key, ray),
-        _ => {
-            if let RayPlan::Secondary(range) = plan {
-                apply_secondary(chunk, i, range);
-            }
-        }
-    }
 }
 
 /// A ray passed through voxel `i` of `chunk`.
