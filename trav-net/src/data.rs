@@ -1,0 +1,389 @@
+//! Training samples, mini-batches, augmentation and the feature scaler.
+
+use std::sync::Arc;
+
+use rand::Rng;
+use rand::seq::SliceRandom;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, TravNetError};
+use crate::sparse::{Coord, CoordSet};
+
+/// One training cube: voxels with features, labels and a label mask.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Sample {
+    /// Voxel coordinates (integer voxel indices, any origin).
+    pub coords: Vec<[i32; 3]>,
+    /// Features, row-major `[coords.len(), n_features]`.
+    pub features: Vec<f32>,
+    /// Features per voxel.
+    pub n_features: usize,
+    /// Label per voxel: 1 TR, 0 NTR (ignored where `mask` is false).
+    pub labels: Vec<f32>,
+    /// Whether the voxel is labelled.
+    pub mask: Vec<bool>,
+}
+
+impl Sample {
+    /// Number of voxels.
+    pub fn len(&self) -> usize {
+        self.coords.len()
+    }
+
+    /// Whether the sample has no voxels.
+    pub fn is_empty(&self) -> bool {
+        self.coords.is_empty()
+    }
+
+    /// Number of labelled voxels.
+    pub fn labelled(&self) -> usize {
+        self.mask.iter().filter(|&&m| m).count()
+    }
+
+    /// Checks buffer lengths, the feature width and that every feature is finite.
+    ///
+    /// # Errors
+    /// [`TravNetError::Empty`], [`TravNetError::FeatureWidth`], [`TravNetError::Length`],
+    /// [`TravNetError::NonFinite`].
+    pub fn validate(&self, n_features: usize) -> Result<()> {
+        if self.coords.is_empty() {
+            return Err(TravNetError::Empty { what: "sample" });
+        }
+        if self.n_features != n_features {
+            return Err(TravNetError::FeatureWidth {
+                expected: n_features,
+                actual: self.n_features,
+            });
+        }
+        check_map(&self.coords, &self.features, n_features)?;
+        for (what, len) in [("labels", self.labels.len()), ("mask", self.mask.len())] {
+            if len != self.coords.len() {
+                return Err(TravNetError::Length {
+                    what,
+                    expected: self.coords.len(),
+                    actual: len,
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Checks a voxel map: non-empty, `features.len() == coords.len() · n_features`, all finite.
+pub(crate) fn check_map(coords: &[[i32; 3]], features: &[f32], n_features: usize) -> Result<()> {
+    if coords.is_empty() {
+        return Err(TravNetError::Empty { what: "voxel map" });
+    }
+    if n_features == 0 || features.len() != coords.len() * n_features {
+        return Err(TravNetError::FeatureWidth {
+            expected: n_features,
+            actual: features.len().checked_div(coords.len()).unwrap_or(0),
+        });
+    }
+    if let Some(i) = features.iter().position(|v| !v.is_finite()) {
+        return Err(TravNetError::NonFinite {
+            voxel: i / n_features,
+            feature: i % n_features,
+        });
+    }
+    Ok(())
+}
+
+/// Per-feature standard scaler `(x − mean) / std`, fitted on training data.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StandardScaler {
+    /// Mean of each feature.
+    pub mean: Vec<f32>,
+    /// Standard deviation of each feature (1 where the feature is constant).
+    pub std: Vec<f32>,
+}
+
+impl StandardScaler {
+    /// The identity scaler for `n` features.
+    pub fn identity(n: usize) -> Self {
+        Self {
+            mean: vec![0.0; n],
+            std: vec![1.0; n],
+        }
+    }
+
+    /// Fits mean and standard deviation over every voxel of `samples` (in f64).
+    ///
+    /// # Errors
+    /// [`TravNetError::Empty`] without voxels; the samples' own validation errors.
+    pub fn fit<'a>(
+        samples: impl IntoIterator<Item = &'a Sample>,
+        n_features: usize,
+    ) -> Result<Self> {
+        let mut sum = vec![0.0f64; n_features];
+        let mut sq = vec![0.0f64; n_features];
+        let mut n = 0usize;
+        for s in samples {
+            s.validate(n_features)?;
+            for row in s.features.chunks_exact(n_features) {
+                for (j, &v) in row.iter().enumerate() {
+                    sum[j] += f64::from(v);
+                    sq[j] += f64::from(v) * f64::from(v);
+                }
+            }
+            n += s.len();
+        }
+        if n == 0 {
+            return Err(TravNetError::Empty {
+                what: "training samples",
+            });
+        }
+        let nf = n as f64;
+        let mean: Vec<f32> = sum.iter().map(|s| (s / nf) as f32).collect();
+        let std = sum
+            .iter()
+            .zip(&sq)
+            .map(|(s, q)| {
+                let m = s / nf;
+                let var = (q / nf - m * m).max(0.0);
+                let sd = var.sqrt();
+                if sd > f64::from(f32::EPSILON) {
+                    sd as f32
+                } else {
+                    1.0
+                }
+            })
+            .collect();
+        Ok(Self { mean, std })
+    }
+
+    /// Number of features.
+    pub fn n_features(&self) -> usize {
+        self.mean.len()
+    }
+
+    /// Scales a row-major feature matrix in place.
+    pub fn transform_in_place(&self, features: &mut [f32]) {
+        let n = self.mean.len();
+        for row in features.chunks_exact_mut(n) {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (*v - self.mean[j]) / self.std[j];
+            }
+        }
+    }
+
+    /// Returns the scaled copy of a row-major feature matrix.
+    pub fn transform(&self, features: &[f32]) -> Vec<f32> {
+        let mut out = features.to_vec();
+        self.transform_in_place(&mut out);
+        out
+    }
+}
+
+/// Augmentations of DESIGN.md §4 (each applied independently per sample).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct AugmentConfig {
+    /// Whether augmentation is applied at all.
+    pub enabled: bool,
+    /// Probability of dropping each voxel.
+    pub drop_voxel_p: f64,
+    /// Probability of rotating about z by k·90° (k uniform in 1..=3).
+    pub rotate_p: f64,
+    /// Probability of mirroring x.
+    pub mirror_x_p: f64,
+    /// Probability of mirroring y.
+    pub mirror_y_p: f64,
+    /// Probability of shifting x and y.
+    pub shift_p: f64,
+    /// Minimum shift magnitude (voxels).
+    pub shift_min: i32,
+    /// Maximum shift magnitude (voxels).
+    pub shift_max: i32,
+}
+
+impl Default for AugmentConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            drop_voxel_p: 0.05,
+            rotate_p: 0.5,
+            mirror_x_p: 0.25,
+            mirror_y_p: 0.25,
+            shift_p: 0.25,
+            shift_min: 1,
+            shift_max: 5,
+        }
+    }
+}
+
+impl AugmentConfig {
+    /// No augmentation.
+    pub fn disabled() -> Self {
+        Self {
+            enabled: false,
+            ..Self::default()
+        }
+    }
+}
+
+/// Returns an augmented copy of `sample` (deterministic for a given RNG state). A sample whose
+/// voxels would all be dropped keeps its voxels.
+pub fn augment(sample: &Sample, config: &AugmentConfig, rng: &mut ChaCha8Rng) -> Sample {
+    if !config.enabled {
+        return sample.clone();
+    }
+    let nf = sample.n_features;
+    let keep: Vec<bool> = (0..sample.len())
+        .map(|_| !rng.random_bool(config.drop_voxel_p.clamp(0.0, 1.0)))
+        .collect();
+    let keep_all = !keep.iter().any(|&k| k);
+    let rot = if rng.random_bool(config.rotate_p.clamp(0.0, 1.0)) {
+        rng.random_range(1..=3)
+    } else {
+        0
+    };
+    let mx = rng.random_bool(config.mirror_x_p.clamp(0.0, 1.0));
+    let my = rng.random_bool(config.mirror_y_p.clamp(0.0, 1.0));
+    let shift = if rng.random_bool(config.shift_p.clamp(0.0, 1.0))
+        && config.shift_max >= config.shift_min
+    {
+        let mut mag = || {
+            let m = rng.random_range(config.shift_min..=config.shift_max);
+            if rng.random_bool(0.5) { m } else { -m }
+        };
+        [mag(), mag()]
+    } else {
+        [0, 0]
+    };
+    let mut out = Sample {
+        coords: Vec::with_capacity(sample.len()),
+        features: Vec::with_capacity(sample.features.len()),
+        n_features: nf,
+        labels: Vec::with_capacity(sample.len()),
+        mask: Vec::with_capacity(sample.len()),
+    };
+    for (i, &kept) in keep.iter().enumerate() {
+        if !keep_all && !kept {
+            continue;
+        }
+        let [mut x, mut y, z] = sample.coords[i];
+        for _ in 0..rot {
+            (x, y) = (-y, x);
+        }
+        if mx {
+            x = -x;
+        }
+        if my {
+            y = -y;
+        }
+        out.coords.push([x + shift[0], y + shift[1], z]);
+        out.features
+            .extend_from_slice(&sample.features[i * nf..(i + 1) * nf]);
+        out.labels.push(sample.labels[i]);
+        out.mask.push(sample.mask[i]);
+    }
+    out
+}
+
+/// A mini-batch of samples stacked into one sparse tensor (batch index = position).
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Active sites `[batch, x, y, z]` of all samples.
+    pub coords: Arc<CoordSet>,
+    /// Scaled features, row-major `[N, n_features]`.
+    pub features: Vec<f32>,
+    /// Features per voxel.
+    pub n_features: usize,
+    /// Labels per row.
+    pub labels: Vec<f32>,
+    /// Label mask per row.
+    pub mask: Vec<bool>,
+}
+
+impl Batch {
+    /// Stacks `samples`, scaling their features with `scaler`.
+    ///
+    /// # Errors
+    /// [`TravNetError::Empty`] for no samples, validation errors of the samples, and
+    /// [`TravNetError::DuplicateCoord`] when a sample repeats a voxel.
+    pub fn new<'a>(
+        samples: impl IntoIterator<Item = &'a Sample>,
+        scaler: &StandardScaler,
+    ) -> Result<Self> {
+        let nf = scaler.n_features();
+        let mut coords: Vec<Coord> = Vec::new();
+        let mut features = Vec::new();
+        let mut labels = Vec::new();
+        let mut mask = Vec::new();
+        for (b, s) in samples.into_iter().enumerate() {
+            s.validate(nf)?;
+            coords.extend(s.coords.iter().map(|c| [b as i32, c[0], c[1], c[2]]));
+            features.extend_from_slice(&s.features);
+            labels.extend_from_slice(&s.labels);
+            mask.extend_from_slice(&s.mask);
+        }
+        if coords.is_empty() {
+            return Err(TravNetError::Empty { what: "batch" });
+        }
+        scaler.transform_in_place(&mut features);
+        Ok(Self {
+            coords: Arc::new(CoordSet::new(coords)?),
+            features,
+            n_features: nf,
+            labels,
+            mask,
+        })
+    }
+}
+
+/// Shuffles `indices` in place with `rng`.
+pub(crate) fn shuffle(indices: &mut [usize], rng: &mut ChaCha8Rng) {
+    indices.shuffle(rng);
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    fn sample() -> Sample {
+        Sample {
+            coords: (0..50).map(|i| [i % 7, i / 7, i % 3]).collect(),
+            features: (0..100).map(|v| v as f32).collect(),
+            n_features: 2,
+            labels: vec![1.0; 50],
+            mask: vec![true; 50],
+        }
+    }
+
+    #[test]
+    fn scaler_standardises() {
+        let s = sample();
+        let sc = StandardScaler::fit([&s], 2).unwrap();
+        let t = sc.transform(&s.features);
+        let m: f32 = t.iter().step_by(2).sum::<f32>() / 50.0;
+        let v: f32 = t.iter().step_by(2).map(|x| x * x).sum::<f32>() / 50.0;
+        assert!(m.abs() < 1e-5 && (v - 1.0).abs() < 1e-4);
+    }
+
+    #[test]
+    fn augment_is_deterministic_and_bijective_on_kept_voxels() {
+        let s = sample();
+        let cfg = AugmentConfig {
+            drop_voxel_p: 0.0,
+            rotate_p: 1.0,
+            mirror_x_p: 1.0,
+            ..AugmentConfig::default()
+        };
+        let a = augment(&s, &cfg, &mut ChaCha8Rng::seed_from_u64(3));
+        let b = augment(&s, &cfg, &mut ChaCha8Rng::seed_from_u64(3));
+        assert_eq!(a, b);
+        assert_eq!(a.len(), s.len());
+        let mut set: Vec<_> = a.coords.clone();
+        set.sort();
+        set.dedup();
+        assert_eq!(
+            set.len(),
+            s.len(),
+            "rotation/mirror/shift keep voxels distinct"
+        );
+    }
+}

@@ -1,0 +1,91 @@
+//! The error type of the crate.
+
+use std::path::PathBuf;
+
+/// Everything that can go wrong in `trav-net`: bad inputs, bad checkpoints, I/O.
+#[derive(Debug, thiserror::Error)]
+pub enum TravNetError {
+    /// A feature matrix does not have the width the model or the sample declares.
+    #[error("feature width mismatch: expected {expected} features per voxel, got {actual}")]
+    FeatureWidth {
+        /// Width the model (or sample) expects.
+        expected: usize,
+        /// Width that was supplied.
+        actual: usize,
+    },
+    /// A buffer's length does not match the number of voxels.
+    #[error("length mismatch in {what}: expected {expected}, got {actual}")]
+    Length {
+        /// Which buffer.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Actual length.
+        actual: usize,
+    },
+    /// An empty batch, map or sample set was given where data is required.
+    #[error("empty input: {what}")]
+    Empty {
+        /// What was empty.
+        what: &'static str,
+    },
+    /// A feature value is NaN or infinite.
+    #[error("non-finite feature value at voxel {voxel}, feature {feature}")]
+    NonFinite {
+        /// Row (voxel) index.
+        voxel: usize,
+        /// Column (feature) index.
+        feature: usize,
+    },
+    /// The same voxel coordinate appears twice in one sample or batch item.
+    #[error("duplicate voxel coordinate {coord:?}")]
+    DuplicateCoord {
+        /// The coordinate `[batch, x, y, z]`.
+        coord: [i32; 4],
+    },
+    /// A checkpoint's feature set differs from the data's feature set.
+    #[error("feature set mismatch: checkpoint has {checkpoint:?}, data has {data:?}")]
+    FeatureSetMismatch {
+        /// Feature names stored in the checkpoint.
+        checkpoint: Vec<String>,
+        /// Feature names of the data.
+        data: Vec<String>,
+    },
+    /// A checkpoint directory is missing files, is corrupt or has an unknown version.
+    #[error("invalid checkpoint {path}: {reason}")]
+    Checkpoint {
+        /// The checkpoint directory or file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+    /// A file system operation failed.
+    #[error("I/O error on {path}: {source}")]
+    Io {
+        /// The path involved.
+        path: PathBuf,
+        /// The underlying error.
+        source: std::io::Error,
+    },
+    /// A configuration value is out of its valid range.
+    #[error("invalid configuration: {reason}")]
+    Config {
+        /// What is wrong.
+        reason: String,
+    },
+    /// The background learner thread has stopped or panicked.
+    #[error("online learner stopped: {reason}")]
+    LearnerStopped {
+        /// Why.
+        reason: String,
+    },
+    /// A tensor read-back from the device failed.
+    #[error("tensor read-back failed: {reason}")]
+    Tensor {
+        /// The backend's message.
+        reason: String,
+    },
+}
+
+/// Result alias of the crate.
+pub type Result<T> = std::result::Result<T, TravNetError>;

@@ -1,0 +1,541 @@
+//! The online learner: training cycles in a background thread, hot-swapped weights.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
+use std::sync::{Arc, Mutex, RwLock};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use burn::tensor::Device;
+use serde::{Deserialize, Serialize};
+
+use crate::data::{Sample, StandardScaler};
+use crate::error::{Result, TravNetError};
+use crate::model::{Ensemble, EnsemblePrediction, TravModel};
+use crate::train::{TrainConfig, Trainer};
+use crate::unet::TravNetConfig;
+
+/// Where the weights of a cycle start from (the paper's BM).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InitSource {
+    /// Random initialisation (`bm0`).
+    Random,
+    /// A pre-trained base model (`bm1`).
+    Base,
+}
+
+/// What a cycle does with the previous cycle's weights (the paper's CA).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CycleMode {
+    /// Re-initialise every cycle (`ca0`).
+    Restart,
+    /// Continue from the previous cycle's weights and Adam state (`ca1`).
+    Continue,
+}
+
+/// One of the four strategies BM × CA; parses and prints as `bm0-ca0` … `bm1-ca1`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Strategy {
+    /// Initial weights.
+    pub init: InitSource,
+    /// Restart or continue between cycles.
+    pub mode: CycleMode,
+}
+
+impl Default for Strategy {
+    /// `bm1-ca1`: fine-tune the base model, continuing across cycles.
+    fn default() -> Self {
+        Self {
+            init: InitSource::Base,
+            mode: CycleMode::Continue,
+        }
+    }
+}
+
+impl std::str::FromStr for Strategy {
+    type Err = TravNetError;
+    fn from_str(s: &str) -> Result<Self> {
+        let init = match s.get(..3) {
+            Some("bm0") => InitSource::Random,
+            Some("bm1") => InitSource::Base,
+            _ => None.ok_or_else(|| bad_strategy(s))?,
+        };
+        let mode = match s.get(3..) {
+            Some("-ca0") => CycleMode::Restart,
+            Some("-ca1") => CycleMode::Continue,
+            _ => return Err(bad_strategy(s)),
+        };
+        Ok(Self { init, mode })
+    }
+}
+
+fn bad_strategy(s: &str) -> TravNetError {
+    TravNetError::Config {
+        reason: format!("unknown strategy {s:?} (expected bm0-ca0, bm0-ca1, bm1-ca0 or bm1-ca1)"),
+    }
+}
+
+impl std::fmt::Display for Strategy {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let bm = match self.init {
+            InitSource::Random => 0,
+            InitSource::Base => 1,
+        };
+        let ca = match self.mode {
+            CycleMode::Restart => 0,
+            CycleMode::Continue => 1,
+        };
+        write!(f, "bm{bm}-ca{ca}")
+    }
+}
+
+/// Online learning parameters (DESIGN.md §4 defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct OnlineConfig {
+    /// Maximum epochs per cycle.
+    pub n_adapt: usize,
+    /// Time budget of one cycle, seconds (the cycle period δt).
+    pub cycle_period_s: f64,
+    /// Minimum number of samples before a cycle runs.
+    pub min_samples: usize,
+    /// BM × CA strategy.
+    pub strategy: Strategy,
+    /// Models trained side by side (K); their mean and variance are published.
+    pub ensemble_size: usize,
+    /// Network of randomly initialised models.
+    pub net: TravNetConfig,
+    /// Optimiser, loss and augmentation settings.
+    pub train: TrainConfig,
+}
+
+impl Default for OnlineConfig {
+    fn default() -> Self {
+        Self {
+            n_adapt: 40,
+            cycle_period_s: 40.0,
+            min_samples: 10,
+            strategy: Strategy::default(),
+            ensemble_size: 1,
+            net: TravNetConfig::default(),
+            train: TrainConfig::default(),
+        }
+    }
+}
+
+/// A training sample with its identity (e.g. the graph node id).
+#[derive(Debug, Clone, PartialEq)]
+pub struct OnlineSample {
+    /// Stable identity; a later submission with the same id replaces the sample.
+    pub id: u64,
+    /// The sample.
+    pub sample: Sample,
+    /// Whether its content changed since it was last submitted (new ids are always new).
+    pub changed: bool,
+}
+
+/// What one training cycle did.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CycleReport {
+    /// Cycle number, from 0.
+    pub cycle: usize,
+    /// Samples trained on.
+    pub samples: usize,
+    /// New or changed samples, trained first.
+    pub new_or_changed: usize,
+    /// Submissions merged into this cycle (more than one after an overrun).
+    pub merged_submissions: usize,
+    /// Epochs run (of the first ensemble member).
+    pub epochs: usize,
+    /// Optimiser steps over all members.
+    pub steps: usize,
+    /// Last epoch's mean loss (first member; `None` when no epoch finished).
+    pub train_loss: Option<f64>,
+    /// Wall time of the cycle, seconds.
+    pub seconds: f64,
+    /// Whether the time budget cut the cycle short.
+    pub timed_out: bool,
+    /// An error that made the cycle fail (the learner keeps running).
+    pub error: Option<String>,
+}
+
+type ModelCell = Arc<RwLock<Option<Arc<Ensemble>>>>;
+
+/// A cheap, cloneable handle to the newest published models; never blocks on training.
+#[derive(Debug, Clone)]
+pub struct EstimatorHandle {
+    cell: ModelCell,
+}
+
+impl EstimatorHandle {
+    /// The newest published ensemble, if any.
+    pub fn latest(&self) -> Option<Arc<Ensemble>> {
+        match self.cell.read() {
+            Ok(g) => g.clone(),
+            Err(poisoned) => poisoned.into_inner().clone(),
+        }
+    }
+
+    /// Mean and variance of p(TR) with the newest weights.
+    ///
+    /// # Errors
+    /// [`TravNetError::Empty`] before any model is published; prediction errors.
+    pub fn predict(&self, coords: &[[i32; 3]], features: &[f32]) -> Result<EnsemblePrediction> {
+        let Some(e) = self.latest() else {
+            return Err(TravNetError::Empty {
+                what: "published model",
+            });
+        };
+        e.predict(coords, features)
+    }
+
+    fn publish(&self, e: Ensemble) {
+        let e = Some(Arc::new(e));
+        match self.cell.write() {
+            Ok(mut g) => *g = e,
+            Err(poisoned) => *poisoned.into_inner() = e,
+        }
+    }
+}
+
+enum Msg {
+    Submit(Vec<OnlineSample>),
+    Shutdown,
+}
+
+/// The online learner: a background thread that trains in cycles and publishes weights.
+#[derive(Debug)]
+pub struct OnlineLearner {
+    tx: Sender<Msg>,
+    estimator: EstimatorHandle,
+    reports: Arc<Mutex<Vec<CycleReport>>>,
+    completed: Arc<Mutex<usize>>,
+    handle: Option<JoinHandle<()>>,
+    n_features: usize,
+}
+
+impl OnlineLearner {
+    /// Starts the learner thread. `base` is required for [`InitSource::Base`]; when given it is
+    /// published at once, so the estimator works before the first cycle.
+    ///
+    /// # Errors
+    /// [`TravNetError::Config`] for invalid configs or a missing base model;
+    /// [`TravNetError::FeatureSetMismatch`] when `feature_names` differ from the base model's.
+    pub fn spawn(
+        config: OnlineConfig,
+        feature_names: Vec<String>,
+        base: Option<TravModel>,
+        device: &Device,
+    ) -> Result<Self> {
+        config.train.validate()?;
+        if config.ensemble_size == 0
+            || config.n_adapt == 0
+            || config.cycle_period_s.is_nan()
+            || config.cycle_period_s <= 0.0
+        {
+            return Err(TravNetError::Config {
+                reason: "ensemble_size, n_adapt and cycle_period_s must be > 0".into(),
+            });
+        }
+        let n_features = match &base {
+            Some(b) => {
+                b.check_features(&feature_names)?;
+                b.config.in_features
+            }
+            None if config.strategy.init == InitSource::Base => {
+                return Err(TravNetError::Config {
+                    reason: format!("strategy {} needs a base model", config.strategy),
+                });
+            }
+            None => {
+                config.net.validate()?;
+                if feature_names.len() != config.net.in_features {
+                    return Err(TravNetError::FeatureWidth {
+                        expected: config.net.in_features,
+                        actual: feature_names.len(),
+                    });
+                }
+                config.net.in_features
+            }
+        };
+        let estimator = EstimatorHandle {
+            cell: Arc::new(RwLock::new(None)),
+        };
+        if let Some(b) = &base {
+            estimator.publish(Ensemble {
+                members: vec![b.clone()],
+            });
+        }
+        let (tx, rx) = mpsc::channel();
+        let reports = Arc::new(Mutex::new(Vec::new()));
+        let completed = Arc::new(Mutex::new(0));
+        let worker = Worker {
+            config,
+            feature_names,
+            base,
+            device: device.clone(),
+            estimator: estimator.clone(),
+            reports: reports.clone(),
+            completed: completed.clone(),
+        };
+        let handle = std::thread::Builder::new()
+            .name("trav-net-learner".into())
+            .spawn(move || worker.run(rx))
+            .map_err(|e| TravNetError::LearnerStopped {
+                reason: format!("cannot spawn thread: {e}"),
+            })?;
+        Ok(Self {
+            tx,
+            estimator,
+            reports,
+            completed,
+            handle: Some(handle),
+            n_features,
+        })
+    }
+
+    /// Queues samples for the next cycle (never blocks). Samples are validated here.
+    ///
+    /// # Errors
+    /// Sample validation errors; [`TravNetError::LearnerStopped`] when the thread is gone.
+    pub fn submit(&self, samples: Vec<OnlineSample>) -> Result<()> {
+        for s in &samples {
+            s.sample.validate(self.n_features)?;
+        }
+        self.tx
+            .send(Msg::Submit(samples))
+            .map_err(|_| TravNetError::LearnerStopped {
+                reason: "learner thread has exited".into(),
+            })
+    }
+
+    /// Reports of the cycles finished since the last call.
+    pub fn poll(&self) -> Vec<CycleReport> {
+        match self.reports.lock() {
+            Ok(mut g) => std::mem::take(&mut *g),
+            Err(p) => std::mem::take(&mut *p.into_inner()),
+        }
+    }
+
+    /// Number of cycles finished so far.
+    pub fn cycles_completed(&self) -> usize {
+        match self.completed.lock() {
+            Ok(g) => *g,
+            Err(p) => *p.into_inner(),
+        }
+    }
+
+    /// Waits until at least `cycles` cycles have finished or `timeout` passes; returns whether
+    /// they did.
+    pub fn wait_for_cycles(&self, cycles: usize, timeout: Duration) -> bool {
+        let end = Instant::now() + timeout;
+        while self.cycles_completed() < cycles {
+            if Instant::now() >= end {
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        true
+    }
+
+    /// The newest published ensemble, if any.
+    pub fn latest(&self) -> Option<Arc<Ensemble>> {
+        self.estimator.latest()
+    }
+
+    /// A handle for inference threads.
+    pub fn estimator(&self) -> EstimatorHandle {
+        self.estimator.clone()
+    }
+
+    /// Stops the thread after its current cycle and waits for it.
+    ///
+    /// # Errors
+    /// [`TravNetError::LearnerStopped`] when the thread panicked.
+    pub fn shutdown(mut self) -> Result<()> {
+        self.stop()
+    }
+
+    fn stop(&mut self) -> Result<()> {
+        let _ = self.tx.send(Msg::Shutdown);
+        match self.handle.take() {
+            Some(h) => h.join().map_err(|_| TravNetError::LearnerStopped {
+                reason: "learner thread panicked".into(),
+            }),
+            None => Ok(()),
+        }
+    }
+}
+
+impl Drop for OnlineLearner {
+    fn drop(&mut self) {
+        let _ = self.stop();
+    }
+}
+
+struct Worker {
+    config: OnlineConfig,
+    feature_names: Vec<String>,
+    base: Option<TravModel>,
+    device: Device,
+    estimator: EstimatorHandle,
+    reports: Arc<Mutex<Vec<CycleReport>>>,
+    completed: Arc<Mutex<usize>>,
+}
+
+impl Worker {
+    fn run(self, rx: Receiver<Msg>) {
+        let mut store: BTreeMap<u64, Sample> = BTreeMap::new();
+        let mut fresh: BTreeSet<u64> = BTreeSet::new();
+        let mut trainers: Vec<Trainer> = Vec::new();
+        let mut merged = 0usize;
+        let mut cycle = 0usize;
+        loop {
+            // Wait for data, then merge everything queued meanwhile (an overrun's backlog).
+            let first = match rx.recv_timeout(Duration::from_millis(50)) {
+                Ok(m) => m,
+                Err(RecvTimeoutError::Timeout) => continue,
+                Err(RecvTimeoutError::Disconnected) => return,
+            };
+            let mut msgs = vec![first];
+            msgs.extend(rx.try_iter());
+            for m in msgs {
+                match m {
+                    Msg::Shutdown => return,
+                    Msg::Submit(samples) => {
+                        merged += 1;
+                        for s in samples {
+                            let is_new = !store.contains_key(&s.id);
+                            if is_new || s.changed {
+                                fresh.insert(s.id);
+                                store.insert(s.id, s.sample);
+                            }
+                        }
+                    }
+                }
+            }
+            if store.len() < self.config.min_samples.max(1) {
+                continue;
+            }
+            let report = self.cycle(cycle, &store, &fresh, &mut trainers, merged);
+            if report.error.is_none() {
+                fresh.clear();
+            }
+            merged = 0;
+            cycle += 1;
+            if let Ok(mut g) = self.reports.lock() {
+                g.push(report);
+            }
+            if let Ok(mut c) = self.completed.lock() {
+                *c += 1;
+            }
+        }
+    }
+
+    fn new_trainer(
+        &self,
+        member: usize,
+        cycle: usize,
+        samples: &[&Sample],
+    ) -> Result<(Trainer, f64)> {
+        let k = self.config.ensemble_size;
+        let mut train = self.config.train.clone();
+        train.seed = train.seed.wrapping_add((cycle * k + member) as u64);
+        match (&self.base, self.config.strategy.init) {
+            (Some(base), InitSource::Base) => {
+                let t = Trainer::new(
+                    base.net.clone(),
+                    base.config.clone(),
+                    base.scaler.clone(),
+                    train,
+                    &self.device,
+                )?;
+                Ok((t, self.config.train.fine_tune_lr))
+            }
+            _ => {
+                let net_cfg = self.config.net.clone().with_seed(
+                    self.config
+                        .net
+                        .seed
+                        .wrapping_add((cycle * k + member) as u64),
+                );
+                let scaler = StandardScaler::fit(samples.iter().copied(), net_cfg.in_features)?;
+                let net = net_cfg.try_init(&self.device)?;
+                Ok((
+                    Trainer::new(net, net_cfg, scaler, train, &self.device)?,
+                    self.config.train.lr,
+                ))
+            }
+        }
+    }
+
+    fn cycle(
+        &self,
+        cycle: usize,
+        store: &BTreeMap<u64, Sample>,
+        fresh: &BTreeSet<u64>,
+        trainers: &mut Vec<Trainer>,
+        merged: usize,
+    ) -> CycleReport {
+        let start = Instant::now();
+        let samples: Vec<&Sample> = store.values().collect();
+        let priority: Vec<bool> = store.keys().map(|id| fresh.contains(id)).collect();
+        let mut report = CycleReport {
+            cycle,
+            samples: samples.len(),
+            new_or_changed: fresh.len(),
+            merged_submissions: merged,
+            epochs: 0,
+            steps: 0,
+            train_loss: None,
+            seconds: 0.0,
+            timed_out: false,
+            error: None,
+        };
+        let result = (|| -> Result<Ensemble> {
+            let k = self.config.ensemble_size;
+            let restart = self.config.strategy.mode == CycleMode::Restart || trainers.len() != k;
+            let mut lrs = vec![self.config.train.fine_tune_lr; k];
+            if restart {
+                trainers.clear();
+                for (m, slot) in lrs.iter_mut().enumerate() {
+                    let (t, lr) = self.new_trainer(m, cycle, &samples)?;
+                    trainers.push(t);
+                    *slot = lr;
+                }
+            }
+            let budget = Duration::from_secs_f64(self.config.cycle_period_s);
+            let mut members = Vec::with_capacity(k);
+            for (m, t) in trainers.iter_mut().enumerate() {
+                let deadline = start + budget.mul_f64((m + 1) as f64 / k as f64);
+                let fit = t.fit(
+                    &samples,
+                    &priority,
+                    self.config.n_adapt,
+                    lrs[m],
+                    Some(deadline),
+                )?;
+                if m == 0 {
+                    report.epochs = fit.epoch_losses.len();
+                    report.train_loss = fit.epoch_losses.last().copied();
+                }
+                report.steps += fit.steps;
+                report.timed_out |= fit.timed_out;
+                let note = format!("online {} cycle {cycle} member {m}", self.config.strategy);
+                members.push(t.model(self.feature_names.clone(), samples.len(), &note)?);
+            }
+            Ok(Ensemble { members })
+        })();
+        match result {
+            Ok(e) => self.estimator.publish(e),
+            Err(e) => {
+                trainers.clear();
+                report.error = Some(e.to_string());
+            }
+        }
+        report.seconds = start.elapsed().as_secs_f64();
+        report
+    }
+}

@@ -1,0 +1,458 @@
+//! Masked weighted BCE, Adam training with early stopping, offline training and k-fold CV.
+
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+use burn::module::Module;
+use burn::optim::decay::WeightDecayConfig;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Int, Tensor, TensorData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::data::{AugmentConfig, Batch, Sample, StandardScaler, augment, shuffle};
+use crate::error::{Result, TravNetError};
+use crate::metrics::{Scores, kfold_indices};
+use crate::model::{ModelMetadata, TravModel};
+use crate::unet::{SparseLevels, TravNetConfig, TravUNet};
+
+/// Training hyper-parameters (DESIGN.md §4 defaults).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct TrainConfig {
+    /// Adam learning rate of offline training and of the first (or restarted) online cycle.
+    pub lr: f64,
+    /// Learning rate of fine-tune cycles (continuing from earlier weights).
+    pub fine_tune_lr: f64,
+    /// Weight decay (L2 penalty added to the gradient, as PyTorch's Adam does).
+    pub weight_decay: f32,
+    /// Cubes per mini-batch.
+    pub batch_size: usize,
+    /// Maximum epochs of offline training.
+    pub epochs: usize,
+    /// Early stop when the epoch's training loss has not improved for this many epochs.
+    pub patience: usize,
+    /// Class weight of NTR voxels (label 0).
+    pub weight_ntr: f32,
+    /// Class weight of TR voxels (label 1).
+    pub weight_tr: f32,
+    /// Augmentation.
+    pub augment: AugmentConfig,
+    /// Seed of shuffling and augmentation.
+    pub seed: u64,
+    /// Decision threshold on p(TR) for metrics.
+    pub threshold: f32,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            lr: 5e-4,
+            fine_tune_lr: 1e-4,
+            weight_decay: 9e-4,
+            batch_size: 64,
+            epochs: 150,
+            patience: 2,
+            weight_ntr: 2.0,
+            weight_tr: 0.5,
+            augment: AugmentConfig::default(),
+            seed: 0,
+            threshold: 0.5,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Checks value ranges.
+    ///
+    /// # Errors
+    /// [`TravNetError::Config`].
+    pub fn validate(&self) -> Result<()> {
+        let ok = self.lr > 0.0
+            && self.fine_tune_lr > 0.0
+            && self.weight_decay >= 0.0
+            && self.batch_size > 0
+            && self.weight_ntr >= 0.0
+            && self.weight_tr >= 0.0
+            && self.weight_ntr + self.weight_tr > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(TravNetError::Config {
+                reason: format!("invalid training config {self:?}"),
+            })
+        }
+    }
+}
+
+/// Masked, class-weighted binary cross-entropy on logits:
+/// `Σ_labelled w_i·(max(z,0) − z·y + ln(1 + e^{−|z|})) / n_labelled`,
+/// `w = weight_tr` for TR (y = 1) and `weight_ntr` for NTR (y = 0).
+/// Returns `None` when no voxel is labelled.
+///
+/// # Shapes
+/// - `logits`: `[N, 1]`
+/// - `labels`, `mask`: `N`
+/// - output: `[1]`
+pub fn masked_bce_loss(
+    logits: Tensor<2>,
+    labels: &[f32],
+    mask: &[bool],
+    weight_ntr: f32,
+    weight_tr: f32,
+) -> Option<Tensor<1>> {
+    let device = logits.device();
+    let rows: Vec<i64> = mask
+        .iter()
+        .enumerate()
+        .filter(|(_, m)| **m)
+        .map(|(i, _)| i as i64)
+        .collect();
+    if rows.is_empty() {
+        return None;
+    }
+    let m = rows.len();
+    let y: Vec<f32> = rows.iter().map(|&i| labels[i as usize]).collect();
+    let w: Vec<f32> = y
+        .iter()
+        .map(|&y| if y >= 0.5 { weight_tr } else { weight_ntr })
+        .collect();
+    let dtype = logits.dtype();
+    let idx = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
+    let z = logits.select(0, idx).reshape([m]);
+    let y = Tensor::<1>::from_data(TensorData::new(y, [m]), (&device, dtype));
+    let w = Tensor::<1>::from_data(TensorData::new(w, [m]), (&device, dtype));
+    let loss = z.clone().clamp_min(0.0) - z.clone() * y + z.abs().neg().exp().log1p();
+    Some((loss * w).sum().div_scalar(m as f64))
+}
+
+/// Outcome of one [`Trainer::fit`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FitReport {
+    /// Mean training loss of each epoch.
+    pub epoch_losses: Vec<f64>,
+    /// Optimiser steps taken.
+    pub steps: usize,
+    /// Whether early stopping ended training.
+    pub early_stopped: bool,
+    /// Whether the time budget ended training.
+    pub timed_out: bool,
+    /// Wall time, seconds.
+    pub seconds: f64,
+}
+
+/// A network under training, with its Adam state.
+pub struct Trainer {
+    net: Option<TravUNet>,
+    optim: ModuleOptimizer,
+    net_config: TravNetConfig,
+    config: TrainConfig,
+    scaler: StandardScaler,
+    device: Device,
+    rng: ChaCha8Rng,
+    epochs_done: usize,
+    last_loss: f64,
+}
+
+impl std::fmt::Debug for Trainer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Trainer")
+            .field("net_config", &self.net_config)
+            .field("config", &self.config)
+            .field("epochs_done", &self.epochs_done)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Trainer {
+    /// A trainer of `net` on the autodiff version of `device`.
+    ///
+    /// # Errors
+    /// Invalid configs; a scaler of the wrong width.
+    pub fn new(
+        net: TravUNet,
+        net_config: TravNetConfig,
+        scaler: StandardScaler,
+        config: TrainConfig,
+        device: &Device,
+    ) -> Result<Self> {
+        net_config.validate()?;
+        config.validate()?;
+        if scaler.n_features() != net_config.in_features {
+            return Err(TravNetError::FeatureWidth {
+                expected: net_config.in_features,
+                actual: scaler.n_features(),
+            });
+        }
+        let device = device.clone().autodiff();
+        let net = net.to_device(&device).train();
+        let optim = adam(&config);
+        let rng = ChaCha8Rng::seed_from_u64(config.seed);
+        Ok(Self {
+            net: Some(net),
+            optim,
+            net_config,
+            config,
+            scaler,
+            device,
+            rng,
+            epochs_done: 0,
+            last_loss: f64::NAN,
+        })
+    }
+
+    /// The scaler used on the inputs.
+    pub fn scaler(&self) -> &StandardScaler {
+        &self.scaler
+    }
+
+    /// Training configuration.
+    pub fn config(&self) -> &TrainConfig {
+        &self.config
+    }
+
+    /// Forgets the Adam moments (a fresh optimiser).
+    pub fn reset_optimizer(&mut self) {
+        self.optim = adam(&self.config);
+    }
+
+    /// One optimiser step on the (augmented) mini-batch `samples`; returns its loss, or `None`
+    /// when the batch has no labelled voxel.
+    ///
+    /// # Errors
+    /// Sample validation errors.
+    pub fn step(&mut self, samples: &[&Sample], lr: f64) -> Result<Option<f64>> {
+        let augmented: Vec<Sample> = samples
+            .iter()
+            .map(|s| augment(s, &self.config.augment, &mut self.rng))
+            .collect();
+        let batch = Batch::new(augmented.iter(), &self.scaler)?;
+        let Some(net) = self.net.take() else {
+            return Err(TravNetError::LearnerStopped {
+                reason: "trainer lost its network after a failed step".into(),
+            });
+        };
+        let n = batch.coords.len();
+        let levels = SparseLevels::with_fast_cpu(
+            &batch.coords,
+            net.levels(),
+            &self.device,
+            self.net_config.fast_cpu_conv,
+        );
+        let x = Tensor::<2>::from_data(
+            TensorData::new(batch.features, [n, batch.n_features]),
+            &self.device,
+        );
+        let logits = net.forward(x, &levels);
+        let Some(loss) = masked_bce_loss(
+            logits,
+            &batch.labels,
+            &batch.mask,
+            self.config.weight_ntr,
+            self.config.weight_tr,
+        ) else {
+            self.net = Some(net);
+            return Ok(None);
+        };
+        let value = loss
+            .clone()
+            .into_data()
+            .try_into_vec::<f32>()
+            .map_err(|e| TravNetError::Tensor {
+                reason: format!("{e:?}"),
+            })?
+            .first()
+            .copied()
+            .map(f64::from)
+            .unwrap_or(f64::NAN);
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        self.net = Some(self.optim.step(lr, net, grads));
+        Ok(Some(value))
+    }
+
+    /// Trains up to `max_epochs` epochs with early stopping (patience from the config) or until
+    /// `deadline`. Each epoch visits the `priority` samples first (shuffled), then the others
+    /// (shuffled), in mini-batches of `batch_size`.
+    ///
+    /// # Errors
+    /// [`TravNetError::Empty`] without samples; sample validation errors.
+    pub fn fit(
+        &mut self,
+        samples: &[&Sample],
+        priority: &[bool],
+        max_epochs: usize,
+        lr: f64,
+        deadline: Option<Instant>,
+    ) -> Result<FitReport> {
+        if samples.is_empty() {
+            return Err(TravNetError::Empty {
+                what: "training samples",
+            });
+        }
+        let start = Instant::now();
+        let mut report = FitReport {
+            epoch_losses: Vec::new(),
+            steps: 0,
+            early_stopped: false,
+            timed_out: false,
+            seconds: 0.0,
+        };
+        let mut best = f64::INFINITY;
+        let mut bad = 0;
+        'epochs: for _ in 0..max_epochs {
+            let mut first: Vec<usize> = (0..samples.len())
+                .filter(|&i| priority.get(i) == Some(&true))
+                .collect();
+            let mut rest: Vec<usize> = (0..samples.len())
+                .filter(|&i| priority.get(i) != Some(&true))
+                .collect();
+            shuffle(&mut first, &mut self.rng);
+            shuffle(&mut rest, &mut self.rng);
+            first.extend(rest);
+            let (mut sum, mut count) = (0.0, 0usize);
+            for chunk in first.chunks(self.config.batch_size) {
+                if deadline.is_some_and(|d| Instant::now() >= d) {
+                    report.timed_out = true;
+                    if count > 0 {
+                        report.epoch_losses.push(sum / count as f64);
+                    }
+                    break 'epochs;
+                }
+                let batch: Vec<&Sample> = chunk.iter().map(|&i| samples[i]).collect();
+                if let Some(l) = self.step(&batch, lr)? {
+                    sum += l;
+                    count += 1;
+                    report.steps += 1;
+                }
+            }
+            if count == 0 {
+                break;
+            }
+            let loss = sum / count as f64;
+            report.epoch_losses.push(loss);
+            self.epochs_done += 1;
+            self.last_loss = loss;
+            if loss < best {
+                best = loss;
+                bad = 0;
+            } else {
+                bad += 1;
+                if bad >= self.config.patience {
+                    report.early_stopped = true;
+                    break;
+                }
+            }
+        }
+        report.seconds = start.elapsed().as_secs_f64();
+        Ok(report)
+    }
+
+    /// An evaluation-mode snapshot of the current weights as a [`TravModel`].
+    ///
+    /// # Errors
+    /// Names of the wrong count.
+    pub fn model(
+        &self,
+        feature_names: Vec<String>,
+        train_samples: usize,
+        note: &str,
+    ) -> Result<TravModel> {
+        let Some(net) = &self.net else {
+            return Err(TravNetError::LearnerStopped {
+                reason: "trainer lost its network after a failed step".into(),
+            });
+        };
+        let metadata = ModelMetadata {
+            epochs: self.epochs_done,
+            train_loss: self.last_loss.is_finite().then_some(self.last_loss),
+            train_samples,
+            created_unix_s: SystemTime::now()
+                .duration_since(UNIX_EPOCH)
+                .map(|d| d.as_secs())
+                .unwrap_or(0),
+            note: note.to_string(),
+        };
+        TravModel::new(
+            net.clone(),
+            self.net_config.clone(),
+            self.scaler.clone(),
+            feature_names,
+            metadata,
+            self.device.clone(),
+        )
+    }
+}
+
+fn adam(config: &TrainConfig) -> ModuleOptimizer {
+    AdamConfig::new()
+        .with_weight_decay(Some(WeightDecayConfig::new(config.weight_decay)))
+        .init()
+}
+
+/// Trains a model offline: fits the scaler on `samples`, initialises the network from
+/// `net_config` and trains up to `config.epochs` epochs with early stopping.
+///
+/// # Errors
+/// Empty or invalid samples; a feature-name count different from `net_config.in_features`.
+pub fn train_offline(
+    samples: &[Sample],
+    feature_names: Vec<String>,
+    net_config: &TravNetConfig,
+    config: &TrainConfig,
+    device: &Device,
+) -> Result<(TravModel, FitReport)> {
+    if feature_names.len() != net_config.in_features {
+        return Err(TravNetError::FeatureWidth {
+            expected: net_config.in_features,
+            actual: feature_names.len(),
+        });
+    }
+    let scaler = StandardScaler::fit(samples, net_config.in_features)?;
+    let net = net_config.try_init(device)?;
+    let mut trainer = Trainer::new(net, net_config.clone(), scaler, config.clone(), device)?;
+    let refs: Vec<&Sample> = samples.iter().collect();
+    let report = trainer.fit(&refs, &[], config.epochs, config.lr, None)?;
+    let model = trainer.model(feature_names, samples.len(), "offline")?;
+    Ok((model, report))
+}
+
+/// Result of one fold of [`cross_validate`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FoldReport {
+    /// Fold index.
+    pub fold: usize,
+    /// Scores on the held-out samples.
+    pub scores: Scores,
+    /// Training report.
+    pub fit: FitReport,
+}
+
+/// k-fold cross-validation over samples (folds of whole samples, seeded by `config.seed`).
+///
+/// # Errors
+/// `k < 2` or `k > samples.len()`; training errors.
+pub fn cross_validate(
+    samples: &[Sample],
+    k: usize,
+    feature_names: &[String],
+    net_config: &TravNetConfig,
+    config: &TrainConfig,
+    device: &Device,
+) -> Result<Vec<FoldReport>> {
+    let folds = kfold_indices(samples.len(), k, config.seed)?;
+    let mut out = Vec::with_capacity(k);
+    for (fold, (train, test)) in folds.into_iter().enumerate() {
+        let train_set: Vec<Sample> = train.iter().map(|&i| samples[i].clone()).collect();
+        let (model, fit) = train_offline(
+            &train_set,
+            feature_names.to_vec(),
+            net_config,
+            config,
+            device,
+        )?;
+        let test_set: Vec<&Sample> = test.iter().map(|&i| &samples[i]).collect();
+        let scores = model.evaluate(&test_set, config.threshold)?;
+        out.push(FoldReport { fold, scores, fit });
+    }
+    Ok(out)
+}

@@ -1,0 +1,300 @@
+//! The sparse UNet of DESIGN.md §4 (trav-net).
+
+use std::sync::Arc;
+
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::nn::BatchNorm;
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::error::TravNetError;
+use crate::layers::{
+    DeviceKernelMap, InverseConv3d, StridedConv3d, SubmConv3d, batch_norm, concat_skip,
+};
+use crate::sparse::{CoordSet, KernelMap};
+
+/// Hyper-parameters of [`TravUNet`]. `Default` is the online configuration of DESIGN.md
+/// (base width C = 8, the `ohm` feature set of 12 features); [`TravNetConfig::offline`] gives
+/// the paper's offline width C = 16.
+#[derive(Config, Debug, PartialEq)]
+pub struct TravNetConfig {
+    /// Input features per voxel.
+    #[config(default = 12)]
+    pub in_features: usize,
+    /// Base width C: the encoder levels have C, 2C, 4C, 8C channels.
+    #[config(default = 8)]
+    pub base_width: usize,
+    /// Number of levels (strides `[1, 2, 2, 2]` for 4 levels).
+    #[config(default = 4)]
+    pub levels: usize,
+    /// Submanifold 3×3×3 convolutions (each + BatchNorm + ReLU) inside every level.
+    #[config(default = 2)]
+    pub convs_per_level: usize,
+    /// BatchNorm epsilon.
+    #[config(default = 1e-5)]
+    pub bn_epsilon: f64,
+    /// BatchNorm running-statistics momentum.
+    #[config(default = 0.1)]
+    pub bn_momentum: f64,
+    /// Seed of the weight initialisation.
+    #[config(default = 0)]
+    pub seed: u64,
+    /// Use the fast CPU convolution (custom autodiff op) on f32 `flex` tensors.
+    #[config(default = true)]
+    pub fast_cpu_conv: bool,
+}
+
+impl Default for TravNetConfig {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl TravNetConfig {
+    /// The offline configuration of the paper: base width 16.
+    pub fn offline(in_features: usize) -> Self {
+        Self::new()
+            .with_in_features(in_features)
+            .with_base_width(16)
+    }
+
+    /// Channels of level `l`: `C·2^l`.
+    pub fn width(&self, level: usize) -> usize {
+        self.base_width << level
+    }
+
+    /// Checks the ranges of the fields.
+    ///
+    /// # Errors
+    /// [`TravNetError::Config`] for a zero width, feature count, level count or conv count.
+    pub fn validate(&self) -> crate::error::Result<()> {
+        if self.in_features == 0
+            || self.base_width == 0
+            || self.levels == 0
+            || self.convs_per_level == 0
+        {
+            return Err(TravNetError::Config {
+                reason: format!(
+                    "in_features, base_width, levels and convs_per_level must be > 0 (got {}, {}, {}, {})",
+                    self.in_features, self.base_width, self.levels, self.convs_per_level
+                ),
+            });
+        }
+        if self.bn_epsilon.is_nan()
+            || self.bn_epsilon <= 0.0
+            || !(0.0..=1.0).contains(&self.bn_momentum)
+        {
+            return Err(TravNetError::Config {
+                reason: format!(
+                    "bn_epsilon must be > 0 and bn_momentum in [0, 1] (got {}, {})",
+                    self.bn_epsilon, self.bn_momentum
+                ),
+            });
+        }
+        Ok(())
+    }
+
+    /// Builds the network on `device` with weights drawn from `seed`.
+    ///
+    /// # Errors
+    /// See [`TravNetConfig::validate`].
+    pub fn try_init(&self, device: &Device) -> crate::error::Result<TravUNet> {
+        self.validate()?;
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        let bn = |c: usize| batch_norm(c, self.bn_epsilon, self.bn_momentum, device);
+        let block = |cin: usize, cout: usize, rng: &mut ChaCha8Rng| -> Vec<ConvBnRelu> {
+            (0..self.convs_per_level)
+                .map(|i| ConvBnRelu {
+                    conv: SubmConv3d::init(if i == 0 { cin } else { cout }, cout, rng, device),
+                    bn: bn(cout),
+                })
+                .collect()
+        };
+        let c0 = self.width(0);
+        let stem = ConvBnRelu {
+            conv: SubmConv3d::init(self.in_features, c0, &mut rng, device),
+            bn: bn(c0),
+        };
+        let enc0 = block(c0, c0, &mut rng);
+        let mut down = Vec::new();
+        for l in 1..self.levels {
+            let (cin, cout) = (self.width(l - 1), self.width(l));
+            let conv = StridedConv3d::init(cin, cout, &mut rng, device);
+            down.push(DownBlock {
+                conv,
+                bn: bn(cout),
+                convs: block(cout, cout, &mut rng),
+            });
+        }
+        let mut up = Vec::new();
+        for l in 0..self.levels.saturating_sub(1) {
+            let (cin, cout) = (self.width(l + 1), self.width(l));
+            let conv = InverseConv3d::init(cin, cout, &mut rng, device);
+            up.push(UpBlock {
+                conv,
+                bn: bn(cout),
+                convs: block(2 * cout, cout, &mut rng),
+            });
+        }
+        let bound = (1.0 / c0 as f64).sqrt() as f32;
+        let w: Vec<f32> = (0..c0).map(|_| rng.random_range(-bound..bound)).collect();
+        let head_weight = Tensor::from_data(TensorData::new(w, [c0, 1]), device);
+        let head_bias = Tensor::from_data(TensorData::new(vec![0.0f32], [1]), device);
+        Ok(TravUNet {
+            stem,
+            enc0,
+            down,
+            up,
+            head_weight: Param::from_tensor(head_weight),
+            head_bias: Param::from_tensor(head_bias),
+        })
+    }
+
+    /// Builds the network on `device`.
+    ///
+    /// # Panics
+    /// When the configuration is invalid; use [`TravNetConfig::try_init`] to get an error.
+    pub fn init(&self, device: &Device) -> TravUNet {
+        match self.try_init(device) {
+            Ok(net) => net,
+            Err(e) => panic!("{e}"),
+        }
+    }
+}
+
+/// Submanifold conv + BatchNorm + ReLU.
+#[derive(Module, Debug)]
+pub struct ConvBnRelu {
+    /// The convolution.
+    pub conv: SubmConv3d,
+    /// The normalisation.
+    pub bn: BatchNorm,
+}
+
+impl ConvBnRelu {
+    /// # Shapes
+    /// `[N, C_in]` → `[N, C_out]`
+    pub fn forward(&self, x: Tensor<2>, map: &DeviceKernelMap) -> Tensor<2> {
+        relu(self.bn.forward(self.conv.forward(x, map)))
+    }
+}
+
+/// Encoder level below the first: strided conv + BN + ReLU, then submanifold convs.
+#[derive(Module, Debug)]
+pub struct DownBlock {
+    /// Downsampling convolution.
+    pub conv: StridedConv3d,
+    /// Its normalisation.
+    pub bn: BatchNorm,
+    /// Convolutions of the level.
+    pub convs: Vec<ConvBnRelu>,
+}
+
+/// Decoder level: inverse conv + BN + ReLU, skip concatenation, then submanifold convs.
+#[derive(Module, Debug)]
+pub struct UpBlock {
+    /// Upsampling (inverse) convolution.
+    pub conv: InverseConv3d,
+    /// Its normalisation.
+    pub bn: BatchNorm,
+    /// Convolutions of the level (the first takes the concatenated skip).
+    pub convs: Vec<ConvBnRelu>,
+}
+
+/// The sparse 3D UNet: per-voxel logit of p(TR).
+#[derive(Module, Debug)]
+pub struct TravUNet {
+    /// Input convolution: features → C.
+    pub stem: ConvBnRelu,
+    /// Convolutions of level 0.
+    pub enc0: Vec<ConvBnRelu>,
+    /// Encoder levels 1..L.
+    pub down: Vec<DownBlock>,
+    /// Decoder levels, `up[l]` goes from level `l+1` to level `l`.
+    pub up: Vec<UpBlock>,
+    /// Logit head weight `[C, 1]`.
+    pub head_weight: Param<Tensor<2>>,
+    /// Logit head bias `[1]`.
+    pub head_bias: Param<Tensor<1>>,
+}
+
+/// The coordinate hierarchy and device kernel maps of one forward pass.
+#[derive(Debug, Clone)]
+pub struct SparseLevels {
+    /// Coordinate sets, finest first.
+    pub sets: Vec<Arc<CoordSet>>,
+    /// Submanifold map per level.
+    pub subm: Vec<DeviceKernelMap>,
+    /// Stride-2 map from level `l` to `l+1`.
+    pub down: Vec<DeviceKernelMap>,
+}
+
+impl SparseLevels {
+    /// Builds (or reuses the cached) maps of `levels` levels of `coords` on `device`, with
+    /// the fast CPU path of the submanifold convolutions on or off.
+    pub fn with_fast_cpu(
+        coords: &Arc<CoordSet>,
+        levels: usize,
+        device: &Device,
+        fast_cpu: bool,
+    ) -> Self {
+        let mut s = Self::new(coords, levels, device);
+        for m in &mut s.subm {
+            m.fast_cpu = fast_cpu;
+        }
+        s
+    }
+
+    /// Builds (or reuses the cached) maps of `levels` levels of `coords` on `device`
+    /// (generic path only).
+    pub fn new(coords: &Arc<CoordSet>, levels: usize, device: &Device) -> Self {
+        let (sets, downs): (Vec<Arc<CoordSet>>, Vec<Arc<KernelMap>>) = coords.hierarchy(levels);
+        let subm = sets
+            .iter()
+            .map(|s| DeviceKernelMap::new(s.subm_map(), device))
+            .collect();
+        let down = downs
+            .into_iter()
+            .map(|m| DeviceKernelMap::new(m, device))
+            .collect();
+        Self { sets, subm, down }
+    }
+}
+
+impl TravUNet {
+    /// Number of levels of the network.
+    pub fn levels(&self) -> usize {
+        self.down.len() + 1
+    }
+
+    /// Per-voxel logits.
+    ///
+    /// # Shapes
+    /// - `features`: `[N, in_features]`, rows matching `levels.sets[0]`
+    /// - output: `[N, 1]`
+    pub fn forward(&self, features: Tensor<2>, levels: &SparseLevels) -> Tensor<2> {
+        let mut x = self.stem.forward(features, &levels.subm[0]);
+        for c in &self.enc0 {
+            x = c.forward(x, &levels.subm[0]);
+        }
+        let mut skips = vec![x.clone()];
+        for (l, d) in self.down.iter().enumerate() {
+            x = relu(d.bn.forward(d.conv.forward(x, &levels.down[l])));
+            for c in &d.convs {
+                x = c.forward(x, &levels.subm[l + 1]);
+            }
+            skips.push(x.clone());
+        }
+        for (l, u) in self.up.iter().enumerate().rev() {
+            x = relu(u.bn.forward(u.conv.forward(x, &levels.down[l])));
+            x = concat_skip(x, skips[l].clone());
+            for c in &u.convs {
+                x = c.forward(x, &levels.subm[l]);
+            }
+        }
+        x.matmul(self.head_weight.val()) + self.head_bias.val().unsqueeze::<2>()
+    }
+}

@@ -1,0 +1,9 @@
+//! Integration tests of trav-net.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
+mod common;
+mod fast;
+mod gradients;
+mod layers;
+mod model;
+mod online;

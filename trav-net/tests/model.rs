@@ -1,0 +1,193 @@
+use trav_net::{
+    AugmentConfig, Sample, TrainConfig, TravModel, TravNetConfig, TravNetError, cross_validate,
+    default_cpu_device, train_offline,
+};
+
+use crate::common::synthetic_sample;
+
+fn names() -> Vec<String> {
+    vec!["indicator".into(), "noise".into()]
+}
+
+fn small_net() -> TravNetConfig {
+    TravNetConfig::new()
+        .with_in_features(2)
+        .with_base_width(4)
+        .with_convs_per_level(1)
+        .with_seed(7)
+}
+
+fn fast_train() -> TrainConfig {
+    TrainConfig {
+        lr: 1e-2,
+        batch_size: 4,
+        epochs: 25,
+        patience: 3,
+        augment: AugmentConfig::default(),
+        seed: 3,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn unet_learns_a_separable_task() {
+    let device = default_cpu_device();
+    let train: Vec<Sample> = (0..12).map(|i| synthetic_sample(i, 12)).collect();
+    let test: Vec<Sample> = (100..104).map(|i| synthetic_sample(i, 12)).collect();
+    let t0 = std::time::Instant::now();
+    let (model, report) =
+        train_offline(&train, names(), &small_net(), &fast_train(), &device).unwrap();
+    let first = report.epoch_losses[0];
+    let last = *report.epoch_losses.last().unwrap();
+    assert!(last < 0.5 * first, "loss falls: {:?}", report.epoch_losses);
+    let refs: Vec<&Sample> = test.iter().collect();
+    let scores = model.evaluate(&refs, 0.5).unwrap();
+    assert!(
+        scores.mcc > 0.9,
+        "mcc {} ({:?}), took {:?}",
+        scores.mcc,
+        scores.confusion,
+        t0.elapsed()
+    );
+    assert!(scores.f1 > 0.9);
+}
+
+#[test]
+fn checkpoint_round_trip_is_bit_exact_and_checks_features() {
+    let device = default_cpu_device();
+    let train: Vec<Sample> = (0..4).map(|i| synthetic_sample(i, 8)).collect();
+    let cfg = TrainConfig {
+        epochs: 2,
+        ..fast_train()
+    };
+    let (model, _) = train_offline(&train, names(), &small_net(), &cfg, &device).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("model");
+    model.save(&path).unwrap();
+    model.save(&path).unwrap(); // replacing an existing checkpoint works
+    let loaded = TravModel::load_for_features(&path, &device, &names()).unwrap();
+    assert_eq!(loaded.config, model.config);
+    assert_eq!(loaded.scaler, model.scaler);
+    assert_eq!(loaded.metadata, model.metadata);
+    let s = &train[0];
+    let a = model.predict(&s.coords, &s.features).unwrap();
+    let b = loaded.predict(&s.coords, &s.features).unwrap();
+    assert!(
+        a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
+        "bit-exact predictions"
+    );
+
+    let other = vec!["indicator".to_string(), "other".to_string()];
+    assert!(matches!(
+        TravModel::load_for_features(&path, &device, &other),
+        Err(TravNetError::FeatureSetMismatch { .. })
+    ));
+
+    // Corrupt weights: flipped bytes and truncation are errors, not panics.
+    let w = path.join("weights.bpk");
+    let mut bytes = std::fs::read(&w).unwrap();
+    let mid = bytes.len() / 2;
+    bytes[mid] ^= 0xff;
+    std::fs::write(&w, &bytes).unwrap();
+    assert!(matches!(
+        TravModel::load(&path, &device),
+        Err(TravNetError::Checkpoint { .. })
+    ));
+    std::fs::write(&w, &bytes[..10]).unwrap();
+    assert!(matches!(
+        TravModel::load(&path, &device),
+        Err(TravNetError::Checkpoint { .. })
+    ));
+    std::fs::write(path.join("checkpoint.json"), b"{ not json").unwrap();
+    assert!(matches!(
+        TravModel::load(&path, &device),
+        Err(TravNetError::Checkpoint { .. })
+    ));
+    assert!(matches!(
+        TravModel::load(dir.path().join("missing"), &device),
+        Err(TravNetError::Checkpoint { .. })
+    ));
+}
+
+#[test]
+fn untrained_model_round_trips() {
+    let device = default_cpu_device();
+    let model = TravModel::untrained(small_net(), names(), &device).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    model.save(dir.path().join("m")).unwrap();
+    let loaded = TravModel::load(dir.path().join("m"), &device).unwrap();
+    assert_eq!(loaded.metadata.train_loss, None);
+    let s = synthetic_sample(2, 5);
+    assert_eq!(
+        model.predict(&s.coords, &s.features).unwrap(),
+        loaded.predict(&s.coords, &s.features).unwrap()
+    );
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let device = default_cpu_device();
+    let model = TravModel::untrained(small_net(), names(), &device).unwrap();
+    let s = synthetic_sample(1, 6);
+    // Width mismatch.
+    assert!(matches!(
+        model.predict(&s.coords, &s.features[..s.features.len() - 1]),
+        Err(TravNetError::FeatureWidth { .. })
+    ));
+    // Empty map and empty batch.
+    assert!(matches!(
+        model.predict(&[], &[]),
+        Err(TravNetError::Empty { .. })
+    ));
+    assert!(matches!(
+        model.predict_samples(&[]),
+        Err(TravNetError::Empty { .. })
+    ));
+    assert!(matches!(
+        train_offline(&[], names(), &small_net(), &fast_train(), &device),
+        Err(TravNetError::Empty { .. })
+    ));
+    // NaN features.
+    let mut bad = s.clone();
+    bad.features[3] = f32::NAN;
+    assert!(matches!(
+        model.predict(&bad.coords, &bad.features),
+        Err(TravNetError::NonFinite {
+            voxel: 1,
+            feature: 1
+        })
+    ));
+    assert!(matches!(
+        train_offline(&[bad], names(), &small_net(), &fast_train(), &device),
+        Err(TravNetError::NonFinite { .. })
+    ));
+    // Duplicate voxel.
+    let mut dup = s.clone();
+    dup.coords[1] = dup.coords[0];
+    assert!(matches!(
+        model.predict(&dup.coords, &dup.features),
+        Err(TravNetError::DuplicateCoord { .. })
+    ));
+    // Sample width mismatch.
+    let mut wide = s;
+    wide.n_features = 3;
+    assert!(matches!(
+        train_offline(&[wide], names(), &small_net(), &fast_train(), &device),
+        Err(TravNetError::FeatureWidth { .. })
+    ));
+    // Feature names of the wrong count.
+    assert!(TravModel::untrained(small_net(), vec!["a".into()], &device).is_err());
+}
+
+#[test]
+fn cross_validation_runs_every_fold() {
+    let device = default_cpu_device();
+    let samples: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 6)).collect();
+    let cfg = TrainConfig {
+        epochs: 1,
+        ..fast_train()
+    };
+    let folds = cross_validate(&samples, 3, &names(), &small_net(), &cfg, &device).unwrap();
+    assert_eq!(folds.len(), 3);
+    assert!(folds.iter().all(|f| f.scores.n > 0));
+}

@@ -1,0 +1,107 @@
+use std::time::Duration;
+
+use trav_net::{
+    OnlineConfig, OnlineLearner, OnlineSample, Strategy, TrainConfig, TravModel, TravNetConfig,
+    TravNetError, default_cpu_device,
+};
+
+use crate::common::synthetic_sample;
+
+fn names() -> Vec<String> {
+    vec!["indicator".into(), "noise".into()]
+}
+
+fn config(strategy: &str, k: usize) -> OnlineConfig {
+    OnlineConfig {
+        n_adapt: 3,
+        cycle_period_s: 5.0,
+        min_samples: 4,
+        strategy: strategy.parse().unwrap(),
+        ensemble_size: k,
+        net: TravNetConfig::new()
+            .with_in_features(2)
+            .with_base_width(4)
+            .with_convs_per_level(1),
+        train: TrainConfig {
+            lr: 1e-2,
+            batch_size: 4,
+            ..TrainConfig::default()
+        },
+    }
+}
+
+fn submission(ids: std::ops::Range<u64>, changed: bool) -> Vec<OnlineSample> {
+    ids.map(|id| OnlineSample {
+        id,
+        sample: synthetic_sample(id, 6),
+        changed,
+    })
+    .collect()
+}
+
+#[test]
+fn strategies_parse_and_print() {
+    for s in ["bm0-ca0", "bm0-ca1", "bm1-ca0", "bm1-ca1"] {
+        assert_eq!(s.parse::<Strategy>().unwrap().to_string(), s);
+    }
+    assert!("bm2-ca0".parse::<Strategy>().is_err());
+    assert!(matches!(
+        OnlineLearner::spawn(config("bm1-ca0", 1), names(), None, &default_cpu_device()),
+        Err(TravNetError::Config { .. })
+    ));
+}
+
+#[test]
+fn learner_runs_cycles_merges_and_publishes_an_ensemble() {
+    let device = default_cpu_device();
+    let learner = OnlineLearner::spawn(config("bm0-ca1", 2), names(), None, &device).unwrap();
+    let est = learner.estimator();
+    assert!(est.latest().is_none());
+    // Below min_samples: no cycle yet; the next submission is merged with it.
+    learner.submit(submission(0..2, false)).unwrap();
+    learner.submit(submission(2..6, false)).unwrap();
+    assert!(learner.wait_for_cycles(1, Duration::from_secs(60)));
+    let r = learner.poll();
+    assert_eq!(r[0].samples, 6);
+    assert_eq!(r[0].new_or_changed, 6);
+    assert!(r[0].error.is_none(), "{:?}", r[0].error);
+    let s = synthetic_sample(50, 6);
+    let p = est.predict(&s.coords, &s.features).unwrap();
+    assert_eq!(p.mean.len(), s.len());
+    assert!(p.mean.iter().all(|v| (0.0..=1.0).contains(v)));
+    assert!(p.variance.iter().all(|v| *v >= 0.0) && p.variance.iter().any(|v| *v > 0.0));
+    // Re-submitting unchanged ids adds nothing new; one changed id and one new id are fresh.
+    let mut next = submission(0..3, false);
+    next[1].changed = true;
+    next.extend(submission(6..7, false));
+    learner.submit(next).unwrap();
+    assert!(learner.wait_for_cycles(2, Duration::from_secs(60)));
+    let r = learner.poll();
+    let last = r.last().unwrap();
+    assert_eq!((last.samples, last.new_or_changed), (7, 2));
+    // Bad input is rejected at submit time.
+    let mut bad = submission(9..10, true);
+    bad[0].sample.features[0] = f32::NAN;
+    assert!(matches!(
+        learner.submit(bad),
+        Err(TravNetError::NonFinite { .. })
+    ));
+    learner.shutdown().unwrap();
+}
+
+#[test]
+fn base_model_is_published_before_the_first_cycle() {
+    let device = default_cpu_device();
+    let cfg = config("bm1-ca0", 1);
+    let base = TravModel::untrained(cfg.net.clone(), names(), &device).unwrap();
+    let wrong = vec!["a".to_string(), "b".to_string()];
+    assert!(matches!(
+        OnlineLearner::spawn(cfg.clone(), wrong, Some(base.clone()), &device),
+        Err(TravNetError::FeatureSetMismatch { .. })
+    ));
+    let learner = OnlineLearner::spawn(cfg, names(), Some(base), &device).unwrap();
+    assert!(learner.latest().is_some());
+    learner.submit(submission(0..4, false)).unwrap();
+    assert!(learner.wait_for_cycles(1, Duration::from_secs(60)));
+    assert!(learner.poll()[0].error.is_none());
+}
