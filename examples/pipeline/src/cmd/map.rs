@@ -1,0 +1,171 @@
+//! `map` and `bench map`: a whole recording into one map.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::{Args, ValueEnum};
+use serde::Serialize;
+use voxmap::{FeatureName, FeatureSet, LayerConfig, VoxMapConfig, VoxelLabel, VoxelMap};
+
+use crate::recording::{Recording, read_labels};
+
+/// `map`.
+#[derive(Args, Debug)]
+pub struct MapArgs {
+    /// The recording directory (DESIGN.md §5).
+    #[arg(long)]
+    recording: PathBuf,
+    /// Rays longer than this are truncated (free space only), metres.
+    #[arg(long, default_value_t = 10.0)]
+    max_range: f64,
+    /// Voxel size, metres.
+    #[arg(long, default_value_t = 0.1)]
+    resolution: f64,
+    /// Keep only voxels labelled in the recording's labels.csv and write the label columns.
+    #[arg(long)]
+    labels: bool,
+    /// Output CSV file.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum Layers {
+    Occupancy,
+    All,
+}
+
+/// `bench map`.
+#[derive(Args, Debug)]
+pub struct BenchMapArgs {
+    /// The recording directory (DESIGN.md §5).
+    #[arg(long)]
+    recording: PathBuf,
+    /// Rays longer than this are truncated, metres.
+    #[arg(long, default_value_t = 10.0)]
+    max_range: f64,
+    /// Which layers to integrate.
+    #[arg(long, value_enum, default_value_t = Layers::All)]
+    layers: Layers,
+    /// Integration threads (0 = all cores).
+    #[arg(long, default_value_t = 0)]
+    threads: usize,
+}
+
+fn map_config(
+    max_range: f64,
+    resolution: f64,
+    layers: LayerConfig,
+    threads: usize,
+) -> Result<VoxMapConfig> {
+    let cfg = VoxMapConfig {
+        resolution,
+        max_range,
+        layers,
+        threads,
+        local_half_extents: None,
+        ..VoxMapConfig::default()
+    };
+    cfg.validate().context("--max-range / --resolution")?;
+    Ok(cfg)
+}
+
+/// Runs `map`.
+pub fn cmd_map(a: &MapArgs) -> Result<()> {
+    let rec = Recording::open(&a.recording)?;
+    let mut map = VoxelMap::new(map_config(
+        a.max_range,
+        a.resolution,
+        LayerConfig::all(),
+        0,
+    )?)?;
+    let mut skipped = 0;
+    for i in 0..rec.scans.len() {
+        let sweep = rec.sweep(i)?;
+        let s = map.integrate(&sweep.rays);
+        skipped += s.skipped() + sweep.outside_trajectory;
+    }
+    let mut voxels = map.voxels();
+    let set = FeatureSet::new(FeatureName::ALL.to_vec());
+    let labels = if a.labels {
+        let path = rec.dir.join("labels.csv");
+        if !path.exists() {
+            bail!(
+                "{}: --labels given but the recording has no labels.csv",
+                path.display()
+            );
+        }
+        let gt = read_labels(&path, a.resolution)?;
+        voxels.retain(|(k, _)| gt.contains_key(k));
+        Some(
+            voxels
+                .iter()
+                .map(|(k, _)| VoxelLabel {
+                    label: gt[k],
+                    prob: None,
+                    observed: None,
+                })
+                .collect::<Vec<_>>(),
+        )
+    } else {
+        None
+    };
+    voxmap::write_voxel_csv(&a.out, a.resolution, &voxels, &set, labels.as_deref())?;
+    eprintln!(
+        "{}: {} voxels from {} scans ({} bad points skipped)",
+        a.out.display(),
+        voxels.len(),
+        rec.scans.len(),
+        skipped
+    );
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct BenchMapReport {
+    rays: usize,
+    seconds: f64,
+    rays_per_s: f64,
+    voxels: usize,
+    bytes: usize,
+    threads: usize,
+    layers: &'static str,
+    max_range: f64,
+}
+
+/// Runs `bench map`.
+pub fn cmd_bench_map(a: &BenchMapArgs) -> Result<()> {
+    let rec = Recording::open(&a.recording)?;
+    let layers = match a.layers {
+        Layers::Occupancy => LayerConfig::occupancy_only(),
+        Layers::All => LayerConfig::all(),
+    };
+    let mut map = VoxelMap::new(map_config(a.max_range, 0.1, layers, a.threads)?)?;
+    // Read every sweep first: only the integration is timed.
+    let sweeps = (0..rec.scans.len())
+        .map(|i| rec.sweep(i))
+        .collect::<Result<Vec<_>>>()?;
+    let rays: usize = sweeps.iter().map(|s| s.rays.len()).sum();
+    let t = Instant::now();
+    for s in &sweeps {
+        map.integrate(&s.rays);
+    }
+    let seconds = t.elapsed().as_secs_f64();
+    let mem = map.memory();
+    let report = BenchMapReport {
+        rays,
+        seconds,
+        rays_per_s: rays as f64 / seconds,
+        voxels: mem.voxels,
+        bytes: mem.bytes,
+        threads: map.threads(),
+        layers: match a.layers {
+            Layers::Occupancy => "occupancy",
+            Layers::All => "all",
+        },
+        max_range: a.max_range,
+    };
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}

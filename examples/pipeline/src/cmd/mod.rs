@@ -1,0 +1,7 @@
+//! One module per command of DESIGN.md §7.
+
+pub mod costmap;
+pub mod learn;
+pub mod map;
+pub mod run;
+pub mod simulate;

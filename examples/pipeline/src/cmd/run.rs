@@ -1,0 +1,710 @@
+//! `run`: the online-adaptive pipeline of DESIGN.md §3 end to end.
+//!
+//! The main thread streams the data (simulator or recording) through the front end (local
+//! map, collision-map log, snapshots, graph) and submits the graph's training cubes to the
+//! online learner every cycle period δt; it never waits for training. The learner trains in
+//! its own thread, time-budgeted, merging submissions that arrive while it is busy, and
+//! publishes weights; an evaluator thread scores every published model on the held-out set
+//! and saves it as the checkpoint. The graph is saved every cycle, so an interrupted run
+//! leaves the last complete graph and checkpoint on disk.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use costmap::{CellState, Costmap, TeVoxel};
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Point3;
+use ograph::VoxelFilter;
+use serde_json::json;
+use trav_net::{
+    ConfusionMatrix, CycleMode, CycleReport, Ensemble, InitSource, OnlineLearner, OnlineSample,
+    Sample, Strategy, TravModel, default_cpu_device,
+};
+use voxmap::{FeatureSet, VoxelKey};
+
+use crate::config::{RunConfig, SceneArg};
+use crate::data::{
+    CUBE_VOXELS, LabelledVoxel, feature_names, from_graph_sample, predict_voxels,
+    read_labelled_csv, score, tile,
+};
+use crate::frontend::{FrontEnd, GraphCycle};
+use crate::ply::{PlyColumn, PlyType, write_ply};
+use crate::recording::{Recording, read_labels};
+use crate::report::{
+    CycleRow, Metrics, Report, TestInfo, html, prob_color, top_view_png, write_atomic,
+};
+use crate::source::{ReplaySource, SimSource, Source};
+
+/// `run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Training scene preset (simulator).
+    #[arg(long, value_enum, default_value_t = SceneArg::Dense)]
+    scene: SceneArg,
+    /// Seed of the training scene and run.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulated minutes of operator-guided collection.
+    #[arg(long, default_value_t = 8.0)]
+    minutes: f64,
+    /// Replay this recording (DESIGN.md §5) instead of running the simulator.
+    #[arg(long)]
+    recording: Option<PathBuf>,
+    /// A pre-trained model to start from (strategies bm1-*).
+    #[arg(long)]
+    base_model: Option<PathBuf>,
+    /// BM × CA strategy: bm0-ca0, bm0-ca1, bm1-ca0, bm1-ca1 (default bm1-ca1 with
+    /// --base-model, else bm0-ca1).
+    #[arg(long, value_parser = parse_strategy)]
+    strategy: Option<Strategy>,
+    /// Held-out synthetic test scene preset (default: the training scene's).
+    #[arg(long, value_enum, conflicts_with_all = ["test_recording", "test_csv"])]
+    test_scene: Option<SceneArg>,
+    /// Seed of the held-out synthetic test scene (default: the training seed + 1000).
+    #[arg(long, conflicts_with_all = ["test_recording", "test_csv"])]
+    test_seed: Option<u64>,
+    /// Score on this recording (it must have labels.csv) instead of a synthetic scene.
+    #[arg(long, conflicts_with = "test_csv")]
+    test_recording: Option<PathBuf>,
+    /// Score on this labelled voxel CSV (DESIGN.md §6) instead of a synthetic scene.
+    #[arg(long)]
+    test_csv: Option<PathBuf>,
+    /// Pace the input at sensor time.
+    #[arg(long)]
+    realtime: bool,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+    /// Resume an interrupted run: continue the graph `OUT/graph.og` and the checkpoint
+    /// `OUT/model` (as the base model, default strategy bm1-ca1), skipping the data up to the
+    /// graph's newest pose (the collision-map log and the local map start empty).
+    #[arg(long)]
+    resume: bool,
+    /// Parameters (TOML, see `RunConfig`); missing keys keep the defaults.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Output directory.
+    #[arg(long, default_value = "out")]
+    out: PathBuf,
+}
+
+fn parse_strategy(s: &str) -> std::result::Result<Strategy, String> {
+    s.parse::<Strategy>().map_err(|e| e.to_string())
+}
+
+/// The held-out set, as network samples.
+struct TestSet {
+    info: TestInfo,
+    samples: Vec<Sample>,
+}
+
+/// Labelled voxels of a front end's graph: observed voxels with a ground-truth label.
+fn graph_test_voxels(
+    front: &FrontEnd,
+    label: impl Fn(&VoxelKey) -> Option<u8>,
+) -> Vec<LabelledVoxel> {
+    front
+        .graph
+        .voxels()
+        .into_iter()
+        .filter(|(_, g)| g.observed())
+        .filter_map(|(k, g)| label(&k).map(|l| (k, g.voxel, Some(l))))
+        .collect()
+}
+
+fn build_test_set(
+    a: &RunArgs,
+    config: &RunConfig,
+    set: &FeatureSet,
+    say: &dyn Fn(&str),
+) -> Result<TestSet> {
+    let t = Instant::now();
+    let res = config.map.resolution;
+    let (name, voxels) = if let Some(csv) = &a.test_csv {
+        say(&format!("reading the test set {}", csv.display()));
+        (
+            format!("csv {}", csv.display()),
+            read_labelled_csv(csv, set, res)?,
+        )
+    } else if let Some(dir) = &a.test_recording {
+        say(&format!("mapping the test recording {}", dir.display()));
+        let rec = Recording::open(dir)?;
+        let labels_path = rec.dir.join("labels.csv");
+        if !labels_path.exists() {
+            bail!(
+                "{}: --test-recording needs ground-truth labels",
+                labels_path.display()
+            );
+        }
+        let gt = read_labels(&labels_path, res)?;
+        let mut src = ReplaySource::new(rec);
+        let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+        front.run_to_end(&mut src)?;
+        (
+            format!("recording {}", dir.display()),
+            graph_test_voxels(&front, |k| gt.get(k).copied()),
+        )
+    } else {
+        let scene = a.test_scene.or(config.test.scene).unwrap_or(a.scene);
+        let seed = a
+            .test_seed
+            .unwrap_or(a.seed.wrapping_add(config.test.seed_offset));
+        let sim_cfg = config.test_sim(scene, seed);
+        say(&format!(
+            "mapping the held-out test scene ({} seed {seed}, {} min)",
+            sim_cfg.scene.preset.name(),
+            config.test.minutes
+        ));
+        let mut src = SimSource::new(sim_cfg.clone())?;
+        let gt = src
+            .simulator()
+            .scene()
+            .ground_truth(res)
+            .context("test scene ground truth")?;
+        let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+        front.run_to_end(&mut src)?;
+        let name = format!(
+            "synthetic {} seed {seed}, {:.0} x {:.0} m, {} min",
+            sim_cfg.scene.preset.name(),
+            sim_cfg.scene.size[0],
+            sim_cfg.scene.size[1],
+            config.test.minutes
+        );
+        (
+            name,
+            graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label())),
+        )
+    };
+    let samples = tile(&voxels, set, CUBE_VOXELS, 0, true);
+    let labelled: usize = samples.iter().map(Sample::labelled).sum();
+    if labelled == 0 {
+        bail!("the held-out test set ({name}) has no labelled voxel");
+    }
+    let traversable = voxels.iter().filter(|v| v.2 == Some(1)).count();
+    Ok(TestSet {
+        info: TestInfo {
+            name,
+            voxels: labelled,
+            traversable,
+            cubes: samples.len(),
+            build_s: t.elapsed().as_secs_f64(),
+        },
+        samples,
+    })
+}
+
+/// A published model to score.
+struct EvalJob {
+    report: CycleReport,
+    model: Arc<Ensemble>,
+    t_s: f64,
+    nodes: usize,
+}
+
+/// What the main thread submitted to the learner.
+struct Submission {
+    t_s: f64,
+    nodes: usize,
+}
+
+fn metrics(s: &trav_net::Scores) -> Metrics {
+    Metrics {
+        mcc: s.mcc,
+        f1: s.f1,
+        n: s.n,
+        confusion: s.confusion,
+    }
+}
+
+/// Runs `run`.
+pub fn cmd_run(a: &RunArgs) -> Result<()> {
+    let wall = Instant::now();
+    if !(a.minutes.is_finite() && a.minutes > 0.0) {
+        bail!("--minutes {}: must be a positive number", a.minutes);
+    }
+    let mut config = RunConfig::load(a.config.as_deref())?;
+    let resumed = if a.resume {
+        let path = a.out.join("graph.og");
+        if !path.exists() {
+            bail!(
+                "{}: --resume needs the graph of an earlier run",
+                path.display()
+            );
+        }
+        Some(ograph::OGraph::load(&path).with_context(|| format!("--resume {}", path.display()))?)
+    } else {
+        None
+    };
+    let saved_model = a.out.join("model");
+    let base_model = match (&a.base_model, a.resume) {
+        (Some(dir), _) => Some(dir.clone()),
+        (None, true) if saved_model.is_dir() => Some(saved_model),
+        _ => None,
+    };
+    let strategy = a.strategy.unwrap_or(if base_model.is_some() {
+        Strategy::default()
+    } else {
+        Strategy {
+            init: InitSource::Random,
+            mode: CycleMode::Continue,
+        }
+    });
+    if strategy.init == InitSource::Base && base_model.is_none() {
+        bail!("--strategy {strategy}: needs --base-model DIR");
+    }
+    config.online.strategy = strategy;
+    if strategy.init == InitSource::Random {
+        // The fine-tune rate (DESIGN.md §4: 1e-4) is for adapting a base model; a randomly
+        // initialised model that continues across cycles is still learning from scratch.
+        config.online.train.fine_tune_lr =
+            config.online.train.fine_tune_lr.max(config.online.train.lr);
+    }
+    let set = FeatureSet::parse(&config.features)
+        .with_context(|| format!("features `{}`", config.features))?;
+    let names = feature_names(&set);
+    config.online.net = config.online_net().with_in_features(set.len());
+    let device = default_cpu_device();
+    let base = match (&base_model, strategy.init) {
+        (Some(dir), InitSource::Base) => Some(
+            TravModel::load_for_features(dir, &device, &names)
+                .with_context(|| format!("--base-model {}", dir.display()))?,
+        ),
+        _ => None,
+    };
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
+    let quiet = a.quiet;
+    let say = move |m: &str| {
+        if !quiet {
+            eprintln!("{m}");
+        }
+    };
+
+    // The data source (opened first: a bad recording fails before any work).
+    let mut source: Box<dyn Source> = match &a.recording {
+        Some(dir) => Box::new(ReplaySource::new(Recording::open(dir)?)),
+        None => Box::new(SimSource::new(
+            config.training_sim(a.scene, a.seed, a.minutes),
+        )?),
+    };
+    let source_name = match &a.recording {
+        Some(dir) => format!("recording {}", dir.display()),
+        None => {
+            let c = config.training_sim(a.scene, a.seed, a.minutes);
+            format!(
+                "synthetic {} seed {}, {:.0} x {:.0} m, {} min operator-guided",
+                c.scene.preset.name(),
+                a.seed,
+                c.scene.size[0],
+                c.scene.size[1],
+                a.minutes
+            )
+        }
+    };
+
+    // The held-out set, mapped once up front, and the random model's score.
+    let test = build_test_set(a, &config, &set, &say)?;
+    say(&format!(
+        "test set: {} ({} labelled voxels, {} cubes, {:.1} s)",
+        test.info.name, test.info.voxels, test.info.cubes, test.info.build_s
+    ));
+    let random = Ensemble {
+        members: vec![TravModel::untrained(
+            config.online.net.clone(),
+            names.clone(),
+            &device,
+        )?],
+    };
+    let random_scores = score(&random, &test.samples, config.threshold)?;
+
+    // The learner and the evaluator.
+    let learner = OnlineLearner::spawn(config.online.clone(), names.clone(), base, &device)?;
+    let model_dir = a.out.join("model");
+    let test_samples = Arc::new(test.samples);
+    let (job_tx, job_rx) = mpsc::channel::<EvalJob>();
+    let evaluator = {
+        let samples = test_samples.clone();
+        let model_dir = model_dir.clone();
+        let threshold = config.threshold;
+        std::thread::Builder::new().name("evaluator".into()).spawn(
+            move || -> Result<(Vec<CycleRow>, f64)> {
+                let mut rows = Vec::new();
+                let mut eval_s = 0.0;
+                for job in job_rx {
+                    let t = Instant::now();
+                    let s = score(&job.model, &samples, threshold)?;
+                    if let Some(m) = job.model.members.first() {
+                        m.save(&model_dir)?;
+                    }
+                    eval_s += t.elapsed().as_secs_f64();
+                    let r = job.report;
+                    rows.push(CycleRow {
+                        cycle: r.cycle,
+                        t_s: job.t_s,
+                        nodes: job.nodes,
+                        train_samples: r.samples,
+                        train_s: r.seconds,
+                        mcc: s.mcc,
+                        f1: s.f1,
+                        n: s.n,
+                        confusion: s.confusion,
+                        epochs: r.epochs,
+                        steps: r.steps,
+                        train_loss: r.train_loss.unwrap_or(f64::NAN),
+                        timed_out: r.timed_out,
+                        merged: r.merged_submissions,
+                        wall_s: wall.elapsed().as_secs_f64(),
+                        error: None,
+                    });
+                }
+                Ok((rows, eval_s))
+            },
+        )?
+    };
+
+    // The online loop.
+    let (t0, duration) = source.span();
+    let mut front = FrontEnd::new(&config.front_end(), source.robot_boxes())?;
+    let mut skip_until = None;
+    if let Some(g) = resumed {
+        skip_until = g.last_time();
+        front.graph = g;
+        front.set_start(t0);
+        say(&format!(
+            "resuming: {} nodes, data after t = {:.1} s",
+            front.graph.nodes().len(),
+            skip_until.map_or(0.0, |t| t - t0)
+        ));
+    }
+    let graph_path = a.out.join("graph.og");
+    let progress = if quiet {
+        ProgressBar::hidden()
+    } else {
+        ProgressBar::new(duration.max(1.0).round() as u64)
+    };
+    progress.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} s data  {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut graph_cycles: Vec<GraphCycle> = Vec::new();
+    let mut submissions: Vec<Submission> = Vec::new();
+    let mut submitted_cycle: HashMap<u32, u64> = HashMap::new();
+    let mut consumed = 0usize;
+    let mut failed_rows: Vec<CycleRow> = Vec::new();
+    let mut samples_s = 0.0;
+    let mut save_s = 0.0;
+    let mut on_reports = |reports: Vec<CycleReport>,
+                          consumed: &mut usize,
+                          submissions: &[Submission]|
+     -> Result<()> {
+        for r in reports {
+            *consumed += r.merged_submissions;
+            let last = submissions.get(consumed.saturating_sub(1));
+            let (t_s, nodes) = last.map_or((0.0, 0), |s| (s.t_s, s.nodes));
+            match (&r.error, learner.latest()) {
+                (None, Some(model)) => {
+                    job_tx
+                        .send(EvalJob {
+                            report: r,
+                            model,
+                            t_s,
+                            nodes,
+                        })
+                        .map_err(|_| anyhow::anyhow!("the evaluator thread stopped"))?;
+                }
+                _ => {
+                    say(&format!(
+                        "warning: training cycle {} failed: {}",
+                        r.cycle,
+                        r.error.as_deref().unwrap_or("no model")
+                    ));
+                    failed_rows.push(CycleRow {
+                        cycle: r.cycle,
+                        t_s,
+                        nodes,
+                        train_samples: r.samples,
+                        train_s: r.seconds,
+                        mcc: f64::NAN,
+                        f1: f64::NAN,
+                        n: 0,
+                        confusion: ConfusionMatrix::default(),
+                        epochs: r.epochs,
+                        steps: r.steps,
+                        train_loss: r.train_loss.unwrap_or(f64::NAN),
+                        timed_out: r.timed_out,
+                        merged: r.merged_submissions,
+                        wall_s: wall.elapsed().as_secs_f64(),
+                        error: r.error.clone(),
+                    });
+                }
+            }
+        }
+        Ok(())
+    };
+    let mut submit = |front: &mut FrontEnd,
+                      gc: GraphCycle,
+                      submissions: &mut Vec<Submission>,
+                      samples_s: &mut f64,
+                      save_s: &mut f64|
+     -> Result<usize> {
+        let t = Instant::now();
+        let training = front.graph.samples(&set);
+        let n = training.samples.len();
+        let batch: Vec<OnlineSample> = training
+            .samples
+            .into_iter()
+            .map(|s| {
+                let changed = submitted_cycle.get(&s.node_id) != Some(&s.updated_cycle);
+                submitted_cycle.insert(s.node_id, s.updated_cycle);
+                OnlineSample {
+                    id: u64::from(s.node_id),
+                    sample: from_graph_sample(s, set.len()),
+                    changed,
+                }
+            })
+            .collect();
+        if !batch.is_empty() {
+            learner.submit(batch)?;
+            submissions.push(Submission {
+                t_s: gc.t_s,
+                nodes: gc.nodes,
+            });
+        }
+        *samples_s += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        front
+            .graph
+            .save(&graph_path)
+            .with_context(|| format!("{}", graph_path.display()))?;
+        *save_s += t.elapsed().as_secs_f64();
+        graph_cycles.push(gc);
+        Ok(n)
+    };
+    say(&format!(
+        "learning online from {source_name} (strategy {strategy}, δt = {} s)",
+        front.cycle_period()
+    ));
+    let loop_start = Instant::now();
+    loop {
+        let t = Instant::now();
+        let Some(event) = source.next_event()? else {
+            break;
+        };
+        front.times.input_s += t.elapsed().as_secs_f64();
+        if skip_until.is_some_and(|t| event.time() <= t) {
+            continue;
+        }
+        let data_t = event.time() - t0;
+        if a.realtime {
+            let ahead = data_t - loop_start.elapsed().as_secs_f64();
+            if ahead > 0.0 {
+                std::thread::sleep(Duration::from_secs_f64(ahead));
+            }
+        }
+        if let Some(gc) = front.handle(event)? {
+            let msg = format!("cycle {} at {:.0} s: {} nodes", gc.cycle, gc.t_s, gc.nodes);
+            let n = submit(
+                &mut front,
+                gc,
+                &mut submissions,
+                &mut samples_s,
+                &mut save_s,
+            )?;
+            progress.set_message(format!("{msg}, {n} cubes"));
+        }
+        on_reports(learner.poll(), &mut consumed, &submissions)?;
+        progress.set_position(data_t.max(0.0).round() as u64);
+    }
+    if let Some(gc) = front.finish()? {
+        submit(
+            &mut front,
+            gc,
+            &mut submissions,
+            &mut samples_s,
+            &mut save_s,
+        )?;
+    }
+    progress.finish_and_clear();
+    let data_s = wall.elapsed().as_secs_f64();
+
+    // Let the learner take in the last submissions (it runs once it holds enough samples).
+    let distinct = submitted_cycle.len();
+    if distinct >= config.online.min_samples.max(1) && consumed < submissions.len() {
+        say("waiting for the last training cycle");
+        let limit = Instant::now()
+            + Duration::from_secs_f64(
+                3.0 * config.online.cycle_period_s * config.online.ensemble_size as f64 + 120.0,
+            );
+        while consumed < submissions.len() && Instant::now() < limit {
+            std::thread::sleep(Duration::from_millis(20));
+            on_reports(learner.poll(), &mut consumed, &submissions)?;
+        }
+    }
+    let latest = learner.latest();
+    learner.shutdown()?;
+    drop(job_tx);
+    let (mut rows, eval_s) = evaluator
+        .join()
+        .map_err(|_| anyhow::anyhow!("the evaluator thread panicked"))??;
+    rows.extend(failed_rows);
+    rows.sort_by_key(|r| r.cycle);
+
+    // The final model: the newest published one (or the untrained one when no cycle ran).
+    let t_out = Instant::now();
+    let final_model = match latest {
+        Some(m) => m,
+        None => {
+            say("warning: no training cycle ran (too few training cubes); the model is untrained");
+            Arc::new(random)
+        }
+    };
+    let final_scores = score(&final_model, &test_samples, config.threshold)?;
+    if let Some(m) = final_model.members.first() {
+        m.save(&model_dir)?;
+    }
+    let pose = front.pose.context("the input has no pose sample")?;
+    let robot = Point3::from(pose.translation.vector);
+    let te = te_map(
+        &front,
+        &final_model,
+        &set,
+        &robot,
+        config.te_cloud_half_extent_m,
+    )?;
+    let res = config.map.resolution;
+    write_te_cloud(&a.out.join("te_cloud.ply"), &te, res)?;
+    let te_voxels: Vec<TeVoxel> = te.iter().map(|(k, p)| TeVoxel::new(*k, *p)).collect();
+    let costmap = Costmap::build(&te_voxels, &robot, &config.costmap)
+        .context("costmap around the final robot pose")?;
+    let files = costmap.write_all(&a.out)?;
+    let costmap_png =
+        std::fs::read(&files.png).with_context(|| format!("{}", files.png.display()))?;
+    let top = top_view_png(&te, VoxelKey::from_point(&robot, res), 2)?;
+    let outputs_s = t_out.elapsed().as_secs_f64();
+
+    let times = &front.times;
+    let wall_s = wall.elapsed().as_secs_f64();
+    let timing = json!({
+        "wall_s": wall_s,
+        "test_set_s": test.info.build_s,
+        "data_loop_s": data_s - test.info.build_s,
+        "data_s": duration,
+        "realtime": a.realtime,
+        "speed_vs_sensor_time": duration / (data_s - test.info.build_s).max(1e-9),
+        "input_s": times.input_s,
+        "integrate_s": times.integrate_s,
+        "rays": times.rays,
+        "sweeps": times.sweeps,
+        "rays_per_s": times.rays as f64 / times.integrate_s.max(1e-9),
+        "colmap_s": times.colmap_s,
+        "snapshot_s": times.snapshot_s,
+        "graph_s": times.graph_s,
+        "samples_s": samples_s,
+        "graph_save_s": save_s,
+        "train_s": rows.iter().map(|r| r.train_s).sum::<f64>(),
+        "train_budget_s": config.online.cycle_period_s,
+        "max_cycle_train_s": rows.iter().map(|r| r.train_s).fold(0.0, f64::max),
+        "eval_s": eval_s,
+        "outputs_s": outputs_s,
+    });
+    let report = Report {
+        source: source_name,
+        strategy: strategy.to_string(),
+        features: names,
+        test: test.info,
+        random_model: metrics(&random_scores),
+        cycles: rows,
+        graph_cycles,
+        final_: metrics(&final_scores),
+        timing,
+        outputs: json!({
+            "model": model_dir,
+            "graph": graph_path,
+            "te_cloud_voxels": te.len(),
+            "costmap": {"cols": costmap.cols(), "rows": costmap.rows(), "observed": costmap.count(CellState::Observed), "virtual": costmap.count(CellState::Virtual), "unknown": costmap.count(CellState::Unknown)},
+            "robot": [robot.x, robot.y, robot.z],
+        }),
+    };
+    report.write_json(&a.out.join("report.json"))?;
+    write_atomic(
+        &a.out.join("report.html"),
+        html(&report, &costmap_png, &top).as_bytes(),
+    )?;
+    say(&format!(
+        "{}: {} training cycles over {} graph cycles, final MCC {:.3}, F1 {:.3} (random model MCC {:.3}), {:.0} s",
+        a.out.display(),
+        report.cycles.len(),
+        report.graph_cycles.len(),
+        report.final_.mcc,
+        report.final_.f1,
+        report.random_model.mcc,
+        wall_s
+    ));
+    Ok(())
+}
+
+/// p(TR) of the local map's voxels with returns around the robot (half extent `h` metres).
+fn te_map(
+    front: &FrontEnd,
+    model: &Ensemble,
+    set: &FeatureSet,
+    robot: &Point3<f64>,
+    h: f64,
+) -> Result<Vec<(VoxelKey, f32)>> {
+    let min = robot - nalgebra::Vector3::new(h, h, h);
+    let max = robot + nalgebra::Vector3::new(h, h, h);
+    let mut voxels = front.map.voxels_in_aabb(&min, &max);
+    voxels.retain(|(_, v)| VoxelFilter::WithReturns.keeps(v));
+    let p = predict_voxels(model, &voxels, set, 2 * CUBE_VOXELS)?;
+    Ok(voxels.into_iter().map(|(k, _)| k).zip(p).collect())
+}
+
+/// `te_cloud.ply`: voxel centres, p(TR) and its colour.
+fn write_te_cloud(path: &Path, te: &[(VoxelKey, f32)], res: f64) -> Result<()> {
+    let cols = [
+        PlyColumn {
+            name: "x",
+            ty: PlyType::F32,
+        },
+        PlyColumn {
+            name: "y",
+            ty: PlyType::F32,
+        },
+        PlyColumn {
+            name: "z",
+            ty: PlyType::F32,
+        },
+        PlyColumn {
+            name: "prob",
+            ty: PlyType::F32,
+        },
+        PlyColumn {
+            name: "red",
+            ty: PlyType::U8,
+        },
+        PlyColumn {
+            name: "green",
+            ty: PlyType::U8,
+        },
+        PlyColumn {
+            name: "blue",
+            ty: PlyType::U8,
+        },
+    ];
+    write_ply(path, &cols, te.len(), |r, j| {
+        let (k, p) = te[r];
+        let c = k.center(res);
+        match j {
+            0 => c.x,
+            1 => c.y,
+            2 => c.z,
+            3 => f64::from(p),
+            _ => f64::from(prob_color(p)[j - 4]),
+        }
+    })
+}

@@ -1,0 +1,258 @@
+//! The pipeline's configuration: every parameter of `run` and `simulate`, with the defaults of
+//! DESIGN.md §4 and the embedded default run. `--config FILE.toml` overrides any of them
+//! (missing keys keep their defaults).
+
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use clap::ValueEnum;
+use colmap::ColMapConfig;
+use costmap::CostmapConfig;
+use forest_sim::{DriftConfig, ScenePreset, SimConfig};
+use ograph::OGraphConfig;
+use serde::{Deserialize, Serialize};
+use trav_net::{CycleMode, InitSource, OnlineConfig, Strategy, TrainConfig};
+use voxmap::VoxMapConfig;
+
+use crate::frontend::FrontEndConfig;
+
+/// A scene preset on the command line.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SceneArg {
+    /// Dense forest.
+    Dense,
+    /// Sparse forest.
+    Sparse,
+    /// Industrial yard.
+    Indust,
+}
+
+impl SceneArg {
+    /// The simulator's preset.
+    pub fn preset(self) -> ScenePreset {
+        match self {
+            Self::Dense => ScenePreset::Dense,
+            Self::Sparse => ScenePreset::Sparse,
+            Self::Indust => ScenePreset::Indust,
+        }
+    }
+}
+
+/// The simulated data (training run and test scene).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SimSetup {
+    /// Scene size `[x, y]`, metres; `None` keeps the preset's (30 × 30 m).
+    pub size: Option<[f64; 2]>,
+    /// Lidar columns per sweep (the VLP-16 fires 1800).
+    pub lidar_columns: usize,
+    /// Pose-estimate drift of the training run (the online SLAM is not perfect).
+    pub drift: bool,
+}
+
+impl Default for SimSetup {
+    fn default() -> Self {
+        Self {
+            size: None,
+            lidar_columns: 1800,
+            drift: true,
+        }
+    }
+}
+
+/// The held-out synthetic test scene: another seed, mapped once up front; its ground truth is
+/// used for scoring only.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TestSetup {
+    /// Scene preset; `None` = the training scene's.
+    pub scene: Option<SceneArg>,
+    /// Added to the training seed when `--test-seed` is not given.
+    pub seed_offset: u64,
+    /// Minutes of operator-guided driving mapped on the test scene.
+    pub minutes: f64,
+    /// Scene size `[x, y]`, metres (a smaller scene than the training one keeps the default run short).
+    pub size: Option<[f64; 2]>,
+    /// Lidar columns per sweep.
+    pub lidar_columns: usize,
+}
+
+impl Default for TestSetup {
+    fn default() -> Self {
+        Self {
+            scene: None,
+            seed_offset: 1000,
+            minutes: 1.0,
+            size: Some([20.0, 20.0]),
+            lidar_columns: 1800,
+        }
+    }
+}
+
+/// Cubes per mini-batch of an online cycle. DESIGN.md §4 trains offline in batches of 64; a
+/// time-budgeted CPU cycle holds a few dozen cubes and gets only a few epochs, so smaller
+/// batches give it several optimiser steps per epoch instead of one or two.
+pub const ONLINE_BATCH_CUBES: usize = 16;
+
+/// Overrides of the online network's shape (`[online.net]` must list every field of
+/// `TravNetConfig`; these may be given alone).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NetSetup {
+    /// Base width C.
+    pub base_width: Option<usize>,
+    /// Levels.
+    pub levels: Option<usize>,
+    /// Submanifold convolutions per level.
+    pub convs_per_level: Option<usize>,
+}
+
+/// Training budget of one online cycle, wall seconds. The trainer checks its deadline between
+/// optimiser steps, so the step in flight (about 5 s for 16 cubes on 2 busy cores) can run
+/// past it; 35 s keeps the whole cycle inside δt = 40 s.
+pub const TRAIN_BUDGET_S: f64 = 35.0;
+
+/// Every parameter of `trav-pipeline run`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RunConfig {
+    /// Simulated training data.
+    pub sim: SimSetup,
+    /// Held-out test scene.
+    pub test: TestSetup,
+    /// The robot-centric local map.
+    pub map: VoxMapConfig,
+    /// The collision map.
+    pub colmap: ColMapConfig,
+    /// The graph; its `cycle_period_s` is the cycle period δt.
+    pub graph: OGraphConfig,
+    /// The online learner; its `cycle_period_s` is the training budget of one cycle (wall
+    /// seconds); its strategy is always `--strategy`'s (default bm1-ca1 with `--base-model`,
+    /// else bm0-ca1).
+    pub online: OnlineConfig,
+    /// Shape overrides of `online.net`.
+    pub net: NetSetup,
+    /// The costmap written at the end.
+    pub costmap: CostmapConfig,
+    /// Network input features (a `voxmap` feature-set name or a comma-separated list).
+    pub features: String,
+    /// Decision threshold on p(TR) for MCC and F1.
+    pub threshold: f32,
+    /// Voxels around the final robot pose predicted into `te_cloud.ply` (half extent, metres).
+    pub te_cloud_half_extent_m: f64,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        Self {
+            sim: SimSetup::default(),
+            test: TestSetup::default(),
+            map: VoxMapConfig::default(),
+            colmap: ColMapConfig::default(),
+            graph: OGraphConfig::default(),
+            online: OnlineConfig {
+                strategy: Strategy {
+                    init: InitSource::Random,
+                    mode: CycleMode::Continue,
+                },
+                train: TrainConfig {
+                    batch_size: ONLINE_BATCH_CUBES,
+                    ..TrainConfig::default()
+                },
+                cycle_period_s: TRAIN_BUDGET_S,
+                ..OnlineConfig::default()
+            },
+            net: NetSetup::default(),
+            costmap: CostmapConfig::default(),
+            features: "ohm".into(),
+            threshold: 0.5,
+            te_cloud_half_extent_m: 10.0,
+        }
+    }
+}
+
+impl RunConfig {
+    /// Reads a TOML config (missing keys keep the defaults), or the defaults without a file.
+    pub fn load(path: Option<&Path>) -> Result<Self> {
+        let Some(path) = path else {
+            return Ok(Self::default());
+        };
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read", path.display()))?;
+        toml::from_str(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " ")))
+    }
+
+    /// The online network config with the `[net]` overrides applied.
+    pub fn online_net(&self) -> trav_net::TravNetConfig {
+        let mut n = self.online.net.clone();
+        if let Some(v) = self.net.base_width {
+            n = n.with_base_width(v);
+        }
+        if let Some(v) = self.net.levels {
+            n = n.with_levels(v);
+        }
+        if let Some(v) = self.net.convs_per_level {
+            n = n.with_convs_per_level(v);
+        }
+        n
+    }
+
+    /// The front end's configuration.
+    pub fn front_end(&self) -> FrontEndConfig {
+        FrontEndConfig {
+            map: self.map.clone(),
+            colmap: self.colmap.clone(),
+            graph: self.graph.clone(),
+        }
+    }
+
+    /// The simulated training run.
+    pub fn training_sim(&self, scene: SceneArg, seed: u64, minutes: f64) -> SimConfig {
+        let mut c = SimConfig::new(scene.preset(), seed, minutes);
+        if let Some(s) = self.sim.size {
+            c.scene.size = s;
+        }
+        c.lidar.columns = self.sim.lidar_columns;
+        if !self.sim.drift {
+            c.drift = DriftConfig::none();
+        }
+        c
+    }
+
+    /// The simulated test run (no drift, so the ground truth lines up with the map exactly).
+    pub fn test_sim(&self, scene: SceneArg, seed: u64) -> SimConfig {
+        let mut c = SimConfig::new(scene.preset(), seed, self.test.minutes);
+        if let Some(s) = self.test.size {
+            c.scene.size = s;
+        }
+        c.lidar.columns = self.test.lidar_columns;
+        c.drift = DriftConfig::none();
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn defaults_round_trip_through_toml_and_partial_files_keep_defaults() {
+        let c = RunConfig::default();
+        let text = toml::to_string(&c).unwrap();
+        let back: RunConfig = toml::from_str(&text).unwrap();
+        assert_eq!(back, c);
+        let partial: RunConfig =
+            toml::from_str("[sim]\nlidar_columns = 90\n[graph]\ncycle_period_s = 10.0\n").unwrap();
+        assert_eq!(partial.sim.lidar_columns, 90);
+        assert_eq!(partial.graph.cycle_period_s, 10.0);
+        assert_eq!(partial.map, VoxMapConfig::default());
+        assert_eq!(partial.online.strategy.to_string(), "bm0-ca1");
+        assert!(toml::from_str::<RunConfig>("bogus = 1\n").is_err());
+        let net: RunConfig = toml::from_str("[net]\nbase_width = 4\nlevels = 2\n").unwrap();
+        let n = net.online_net();
+        assert_eq!((n.base_width, n.levels, n.convs_per_level), (4, 2, 2));
+    }
+}

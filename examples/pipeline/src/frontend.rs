@@ -1,0 +1,217 @@
+//! The mapping and self-labelling front end of the online loop (DESIGN.md §3): sweeps into the
+//! robot-centric local map, pose samples and flags into the collision-map state log, a
+//! snapshot of the local map every second, and every cycle period a map batch folded into
+//! the OGraph. The same code maps the training data and the held-out test scene.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use colmap::{ColMapConfig, RobotBox, StateLog};
+use nalgebra::{Isometry3, Point3};
+use ograph::{OGraph, OGraphConfig, SnapshotBuffer, UpdateReport};
+use serde::Serialize;
+use voxmap::{VoxMapConfig, VoxelMap};
+
+use crate::source::{Event, Source};
+
+/// Seconds a cycle boundary may come early (pose times are rounded to 1 µs).
+const TIME_EPSILON_S: f64 = 1e-6;
+
+/// Wall time spent in each stage, seconds.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageTimes {
+    /// Reading or simulating the input.
+    pub input_s: f64,
+    /// Ray integration into the local map (set_center included).
+    pub integrate_s: f64,
+    /// Pushing states into the collision-map log.
+    pub colmap_s: f64,
+    /// Local-map snapshots.
+    pub snapshot_s: f64,
+    /// Map batches and graph updates.
+    pub graph_s: f64,
+    /// Rays integrated.
+    pub rays: usize,
+    /// Sweeps integrated.
+    pub sweeps: usize,
+}
+
+/// One graph cycle: what the update did.
+#[derive(Clone, Debug, Serialize)]
+pub struct GraphCycle {
+    /// Cycle number (from 0).
+    pub cycle: u64,
+    /// Data time at the end of the cycle, seconds since the start of the stream.
+    pub t_s: f64,
+    /// Nodes in the graph.
+    pub nodes: usize,
+    /// Nodes created by this update.
+    pub new_nodes: usize,
+    /// Voxels stored in the graph.
+    pub voxels: usize,
+    /// Voxels in the batch.
+    pub batch_voxels: usize,
+    /// Wall time of batch + update, seconds.
+    pub update_s: f64,
+}
+
+/// The front end's parameters.
+#[derive(Clone, Debug)]
+pub struct FrontEndConfig {
+    /// Local map.
+    pub map: VoxMapConfig,
+    /// Collision map.
+    pub colmap: ColMapConfig,
+    /// Graph (its `cycle_period_s` is the cycle period δt).
+    pub graph: OGraphConfig,
+}
+
+/// The front end's state.
+pub struct FrontEnd {
+    /// The robot-centric local map.
+    pub map: VoxelMap,
+    /// The collision-map state log.
+    pub log: StateLog,
+    buffer: SnapshotBuffer,
+    /// The graph.
+    pub graph: OGraph,
+    /// The newest pose sample.
+    pub pose: Option<Isometry3<f64>>,
+    start: Option<f64>,
+    cycle_start: Option<f64>,
+    last_time: Option<f64>,
+    /// Stage timings.
+    pub times: StageTimes,
+}
+
+impl FrontEnd {
+    /// An empty front end; `boxes` are the data's robot boxes (`[min xyz, max xyz]`).
+    pub fn new(config: &FrontEndConfig, boxes: ([f64; 6], [f64; 6])) -> Result<Self> {
+        let b = |v: [f64; 6]| RobotBox::new([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+        let colmap = ColMapConfig {
+            robot_box: b(boxes.0),
+            collision_box: b(boxes.1),
+            resolution: config.map.resolution,
+            ..config.colmap.clone()
+        };
+        let graph_config = OGraphConfig {
+            resolution: config.map.resolution,
+            ..config.graph.clone()
+        };
+        Ok(Self {
+            map: VoxelMap::new(config.map.clone()).context("local map config")?,
+            log: colmap.build().context("collision map config")?,
+            buffer: SnapshotBuffer::new(&graph_config).context("graph config")?,
+            graph: OGraph::new(graph_config).context("graph config")?,
+            pose: None,
+            start: None,
+            cycle_start: None,
+            last_time: None,
+            times: StageTimes::default(),
+        })
+    }
+
+    /// Measures data time from `t0` (the stream's first event) instead of the first event
+    /// handled, for a resumed run.
+    pub fn set_start(&mut self, t0: f64) {
+        self.start = Some(t0);
+    }
+
+    /// The cycle period δt, seconds.
+    pub fn cycle_period(&self) -> f64 {
+        self.graph.config().cycle_period_s
+    }
+
+    /// Handles one event; returns the graph cycle it completed, if any.
+    pub fn handle(&mut self, event: Event) -> Result<Option<GraphCycle>> {
+        let time = event.time();
+        let start = *self.start.get_or_insert(time);
+        self.last_time = Some(time);
+        match event {
+            Event::Pose {
+                time,
+                pose,
+                collision,
+            } => {
+                let t = Instant::now();
+                self.log
+                    .push(time, pose, collision)
+                    .with_context(|| format!("pose sample at t = {:.3} s", time - start))?;
+                self.pose = Some(pose);
+                self.times.colmap_s += t.elapsed().as_secs_f64();
+                let cycle_start = *self.cycle_start.get_or_insert(time);
+                if time - cycle_start >= self.cycle_period() - TIME_EPSILON_S {
+                    return self.cycle(time).map(Some);
+                }
+                Ok(None)
+            }
+            Event::Sweep { time, rays } => {
+                let Some(pose) = self.pose else {
+                    // No pose yet: the sweep cannot be placed in the local map's frame.
+                    return Ok(None);
+                };
+                let robot = Point3::from(pose.translation.vector);
+                let t = Instant::now();
+                self.map.set_center(&robot);
+                self.map.integrate(&rays);
+                self.times.integrate_s += t.elapsed().as_secs_f64();
+                self.times.rays += rays.len();
+                self.times.sweeps += 1;
+                let t = Instant::now();
+                self.buffer
+                    .capture(time, &self.map, &robot)
+                    .with_context(|| format!("snapshot at t = {:.3} s", time - start))?;
+                self.times.snapshot_s += t.elapsed().as_secs_f64();
+                Ok(None)
+            }
+        }
+    }
+
+    /// Ends the stream: a last cycle over the data since the previous one (if any).
+    pub fn finish(&mut self) -> Result<Option<GraphCycle>> {
+        match (self.cycle_start, self.last_time) {
+            (Some(c), Some(t)) if t > c + TIME_EPSILON_S && !self.buffer.snapshots().is_empty() => {
+                self.cycle(t).map(Some)
+            }
+            _ => Ok(None),
+        }
+    }
+
+    fn cycle(&mut self, until: f64) -> Result<GraphCycle> {
+        let t = Instant::now();
+        let start = self.start.unwrap_or(until);
+        let batch = self
+            .buffer
+            .take_batch(&self.log, until)
+            .with_context(|| format!("map batch at t = {:.3} s", until - start))?;
+        let report: UpdateReport = self
+            .graph
+            .update(&batch)
+            .with_context(|| format!("graph update at t = {:.3} s", until - start))?;
+        self.cycle_start = Some(until);
+        let update_s = t.elapsed().as_secs_f64();
+        self.times.graph_s += update_s;
+        Ok(GraphCycle {
+            cycle: report.cycle,
+            t_s: until - start,
+            nodes: report.nodes,
+            new_nodes: report.new_nodes,
+            voxels: report.voxels,
+            batch_voxels: report.batch_voxels,
+            update_s,
+        })
+    }
+
+    /// Runs a whole source through the front end (no learning), returning its graph cycles.
+    pub fn run_to_end(&mut self, source: &mut dyn Source) -> Result<Vec<GraphCycle>> {
+        let mut cycles = Vec::new();
+        loop {
+            let t = Instant::now();
+            let Some(e) = source.next_event()? else { break };
+            self.times.input_s += t.elapsed().as_secs_f64();
+            cycles.extend(self.handle(e)?);
+        }
+        cycles.extend(self.finish()?);
+        Ok(cycles)
+    }
+}

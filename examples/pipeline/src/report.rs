@@ -1,0 +1,403 @@
+//! `run`'s outputs: `report.json` (DESIGN.md §7) and a self-contained `report.html` (an SVG
+//! plot of MCC per cycle, the costmap image and a top view of the TE map, embedded).
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use trav_net::ConfusionMatrix;
+use voxmap::VoxelKey;
+
+use crate::frontend::GraphCycle;
+
+/// One training cycle of the online learner, scored on the held-out set.
+#[derive(Clone, Debug, Serialize)]
+pub struct CycleRow {
+    /// Training cycle number (from 0).
+    pub cycle: usize,
+    /// Data time of the newest graph cycle trained on, seconds since the start.
+    pub t_s: f64,
+    /// Graph nodes at that time.
+    pub nodes: usize,
+    /// Samples (cubes) trained on.
+    pub train_samples: usize,
+    /// Wall time of the training cycle, seconds.
+    pub train_s: f64,
+    /// MCC on the held-out set after the cycle.
+    pub mcc: f64,
+    /// F1 (TR) on the held-out set after the cycle.
+    pub f1: f64,
+    /// Labelled voxels scored.
+    pub n: u64,
+    /// Confusion matrix on the held-out set (positive = TR).
+    pub confusion: ConfusionMatrix,
+    /// Epochs run.
+    pub epochs: usize,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Last epoch's training loss.
+    pub train_loss: f64,
+    /// Whether the time budget cut the cycle short.
+    pub timed_out: bool,
+    /// Graph cycles merged into this training cycle (more than one after an overrun).
+    pub merged: usize,
+    /// Wall time since the start of the run when the cycle was scored, seconds.
+    pub wall_s: f64,
+    /// An error that made the cycle fail.
+    pub error: Option<String>,
+}
+
+/// MCC, F1 and the number of voxels scored.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Metrics {
+    /// Matthews correlation coefficient.
+    pub mcc: f64,
+    /// F1 of the TR class.
+    pub f1: f64,
+    /// Labelled voxels scored.
+    pub n: u64,
+    /// Confusion matrix (positive = TR).
+    pub confusion: ConfusionMatrix,
+}
+
+/// The held-out test set.
+#[derive(Clone, Debug, Serialize)]
+pub struct TestInfo {
+    /// Where it came from.
+    pub name: String,
+    /// Labelled voxels.
+    pub voxels: usize,
+    /// Of which TR.
+    pub traversable: usize,
+    /// Cubes.
+    pub cubes: usize,
+    /// Wall time to build it, seconds.
+    pub build_s: f64,
+}
+
+/// `report.json`.
+#[derive(Clone, Debug, Serialize)]
+pub struct Report {
+    /// The data the robot learned from.
+    pub source: String,
+    /// BM × CA strategy.
+    pub strategy: String,
+    /// Feature set.
+    pub features: Vec<String>,
+    /// Held-out test set.
+    pub test: TestInfo,
+    /// Scores of a randomly initialised, untrained model (the reference MCC must beat).
+    pub random_model: Metrics,
+    /// Training cycles.
+    pub cycles: Vec<CycleRow>,
+    /// Graph cycles (every δt of data time).
+    pub graph_cycles: Vec<GraphCycle>,
+    /// Scores of the final model.
+    pub final_: Metrics,
+    /// Timings, seconds, and throughput.
+    pub timing: serde_json::Value,
+    /// Output files and sizes.
+    pub outputs: serde_json::Value,
+}
+
+impl Report {
+    /// Writes `report.json` (with `final` as the key of [`Report::final_`]).
+    pub fn write_json(&self, path: &Path) -> Result<()> {
+        let mut v = serde_json::to_value(self)?;
+        if let Some(o) = v.as_object_mut()
+            && let Some(f) = o.remove("final_")
+        {
+            o.insert("final".into(), f);
+        }
+        let text = serde_json::to_string_pretty(&v)?;
+        write_atomic(path, text.as_bytes())
+    }
+}
+
+/// Writes a file through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("{}: cannot move into place", path.display()))
+}
+
+/// Standard base64 (RFC 4648, with padding).
+pub fn base64(bytes: &[u8]) -> String {
+    const A: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::with_capacity(bytes.len().div_ceil(3) * 4);
+    for c in bytes.chunks(3) {
+        let b = [c[0], *c.get(1).unwrap_or(&0), *c.get(2).unwrap_or(&0)];
+        let n = (u32::from(b[0]) << 16) | (u32::from(b[1]) << 8) | u32::from(b[2]);
+        for i in 0..4 {
+            if i <= c.len() {
+                s.push(A[((n >> (18 - 6 * i)) & 63) as usize] as char);
+            } else {
+                s.push('=');
+            }
+        }
+    }
+    s
+}
+
+/// Colour of p(TR): red (0) through yellow to green (1).
+pub fn prob_color(p: f32) -> [u8; 3] {
+    let p = p.clamp(0.0, 1.0);
+    if p < 0.5 {
+        [220, (440.0 * p) as u8, 40]
+    } else {
+        [(220.0 * (2.0 - 2.0 * p)) as u8, 200, 40]
+    }
+}
+
+/// A PNG top view of a TE map: per voxel column the mean p(TR), coloured; the robot in blue.
+/// `pixels` per cell side.
+pub fn top_view_png(voxels: &[(VoxelKey, f32)], robot: VoxelKey, pixels: u32) -> Result<Vec<u8>> {
+    let (mut x0, mut y0, mut x1, mut y1) = (robot.x, robot.y, robot.x, robot.y);
+    for (k, _) in voxels {
+        x0 = x0.min(k.x);
+        y0 = y0.min(k.y);
+        x1 = x1.max(k.x);
+        y1 = y1.max(k.y);
+    }
+    let (w, h) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+    let mut sum = vec![(0.0f32, 0u32); w * h];
+    for (k, p) in voxels {
+        let c = &mut sum[(k.y - y0) as usize * w + (k.x - x0) as usize];
+        c.0 += p;
+        c.1 += 1;
+    }
+    let px = pixels.max(1) as usize;
+    let (iw, ih) = (w * px, h * px);
+    let mut img = vec![0u8; iw * ih * 3];
+    for row in 0..ih {
+        // Top row = maximum y.
+        let cy = h - 1 - row / px;
+        for col in 0..iw {
+            let cx = col / px;
+            let (s, n) = sum[cy * w + cx];
+            let mut rgb = if n == 0 {
+                [60, 60, 60]
+            } else {
+                prob_color(s / n as f32)
+            };
+            let (dx, dy) = (cx as i32 + x0 - robot.x, cy as i32 + y0 - robot.y);
+            if dx * dx + dy * dy <= 9 {
+                rgb = [0, 170, 255];
+            }
+            img[(row * iw + col) * 3..(row * iw + col) * 3 + 3].copy_from_slice(&rgb);
+        }
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, iw as u32, ih as u32);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        let mut writer = enc.write_header().context("top view PNG")?;
+        writer.write_image_data(&img).context("top view PNG")?;
+    }
+    Ok(out)
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+}
+
+/// An SVG line plot of MCC and F1 per training cycle over data time, with the random model's MCC.
+pub fn mcc_svg(rows: &[CycleRow], random_mcc: f64) -> String {
+    let (w, h, ml, mr, mt, mb) = (640.0, 300.0, 50.0, 20.0, 20.0, 40.0);
+    let ok: Vec<&CycleRow> = rows
+        .iter()
+        .filter(|r| r.error.is_none() && r.mcc.is_finite())
+        .collect();
+    let t_max = ok.iter().map(|r| r.t_s).fold(1.0f64, f64::max);
+    let y_min = ok
+        .iter()
+        .map(|r| r.mcc)
+        .chain([random_mcc, -0.2])
+        .filter(|v| v.is_finite())
+        .fold(0.0f64, f64::min)
+        .max(-1.0);
+    let x = |t: f64| ml + (w - ml - mr) * t / t_max;
+    let y = |v: f64| mt + (h - mt - mb) * (1.0 - (v - y_min) / (1.0 - y_min));
+    let mut s = format!(
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{w}" height="{h}" viewBox="0 0 {w} {h}" font-family="sans-serif" font-size="11">"#
+    );
+    let _ = write!(
+        s,
+        r##"<rect x="{ml}" y="{mt}" width="{}" height="{}" fill="none" stroke="#888"/>"##,
+        w - ml - mr,
+        h - mt - mb
+    );
+    let mut v = (y_min * 5.0).ceil() / 5.0;
+    while v <= 1.0 + 1e-9 {
+        let _ = write!(
+            s,
+            r##"<line x1="{ml}" x2="{x2}" y1="{yv:.1}" y2="{yv:.1}" stroke="#ddd"/><text x="{tx}" y="{ty:.1}" text-anchor="end">{v:.1}</text>"##,
+            x2 = w - mr,
+            yv = y(v),
+            tx = ml - 4.0,
+            ty = y(v) + 4.0
+        );
+        v += 0.2;
+    }
+    for i in 0..=4 {
+        let t = t_max * f64::from(i) / 4.0;
+        let _ = write!(
+            s,
+            r#"<text x="{:.1}" y="{}" text-anchor="middle">{t:.0}</text>"#,
+            x(t),
+            h - mb + 15.0
+        );
+    }
+    let _ = write!(
+        s,
+        r#"<text x="{}" y="{}" text-anchor="middle">data time (s)</text>"#,
+        ml + (w - ml - mr) / 2.0,
+        h - 6.0
+    );
+    if random_mcc.is_finite() {
+        let _ = write!(
+            s,
+            r##"<line x1="{ml}" x2="{x2}" y1="{yv:.1}" y2="{yv:.1}" stroke="#999" stroke-dasharray="4 3"/><text x="{tx}" y="{ty:.1}" fill="#777">random model</text>"##,
+            x2 = w - mr,
+            yv = y(random_mcc),
+            tx = ml + 4.0,
+            ty = y(random_mcc) - 3.0
+        );
+    }
+    for (name, color, get) in [
+        (
+            "MCC",
+            "#1f5fbf",
+            (|r: &CycleRow| r.mcc) as fn(&CycleRow) -> f64,
+        ),
+        ("F1", "#e08a1e", |r: &CycleRow| r.f1),
+    ] {
+        let pts: Vec<String> = ok
+            .iter()
+            .filter(|r| get(r).is_finite())
+            .map(|r| format!("{:.1},{:.1}", x(r.t_s), y(get(r))))
+            .collect();
+        let _ = write!(
+            s,
+            r#"<polyline fill="none" stroke="{color}" stroke-width="2" points="{}"/>"#,
+            pts.join(" ")
+        );
+        for p in &pts {
+            let (px, py) = p.split_once(',').unwrap_or(("0", "0"));
+            let _ = write!(s, r#"<circle cx="{px}" cy="{py}" r="3" fill="{color}"/>"#);
+        }
+        let ly = if name == "MCC" { mt + 14.0 } else { mt + 28.0 };
+        let _ = write!(
+            s,
+            r#"<text x="{}" y="{ly}" fill="{color}">{name}</text>"#,
+            w - mr - 40.0
+        );
+    }
+    s.push_str("</svg>");
+    s
+}
+
+/// The self-contained HTML report.
+pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
+    let mut h = String::new();
+    let f = |v: f64| {
+        if v.is_finite() {
+            format!("{v:.3}")
+        } else {
+            "–".into()
+        }
+    };
+    let _ = write!(
+        h,
+        r#"<!DOCTYPE html><html><head><meta charset="utf-8"><title>trav-pipeline run</title>
+<style>body{{font-family:sans-serif;margin:2em;max-width:1000px}}table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:2px 8px;text-align:right}}th{{background:#f3f3f3}}img{{image-rendering:pixelated;border:1px solid #ccc;max-width:100%}}</style></head><body>
+<h1>trav-pipeline run</h1>
+<p>Data: {}<br>Strategy: {} · features: {}<br>Held-out test set: {} ({} labelled voxels, {} TR, {} cubes)</p>
+<h2>Final: MCC {} · F1 {} (random model: MCC {})</h2>
+<h3>MCC per training cycle on the held-out set</h3>
+{}
+<h3>Costmap around the final robot pose</h3>
+<p><img alt="costmap" src="data:image/png;base64,{}"><br>green: traversable (darker = costlier), blue: virtual, red: lethal, grey: unknown, yellow: robot.</p>
+<h3>Top view of the TE map (mean p(TR) per column)</h3>
+<p><img alt="TE map" src="data:image/png;base64,{}"><br>red: p(TR) = 0, green: p(TR) = 1, dark grey: no voxel, blue: robot.</p>
+<h3>Training cycles</h3><table><tr><th>cycle</th><th>t (s)</th><th>nodes</th><th>samples</th><th>train (s)</th><th>epochs</th><th>steps</th><th>merged</th><th>MCC</th><th>F1</th></tr>"#,
+        esc(&report.source),
+        esc(&report.strategy),
+        esc(&report.features.join(", ")),
+        esc(&report.test.name),
+        report.test.voxels,
+        report.test.traversable,
+        report.test.cubes,
+        f(report.final_.mcc),
+        f(report.final_.f1),
+        f(report.random_model.mcc),
+        mcc_svg(&report.cycles, report.random_model.mcc),
+        base64(costmap_png),
+        base64(top_view),
+    );
+    for r in &report.cycles {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{:.0}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            r.cycle,
+            r.t_s,
+            r.nodes,
+            r.train_samples,
+            r.train_s,
+            r.epochs,
+            r.steps,
+            r.merged,
+            r.error.as_deref().map_or_else(|| f(r.mcc), esc),
+            f(r.f1)
+        );
+    }
+    h.push_str("</table><h3>Timing (s)</h3><table>");
+    if let Some(o) = report.timing.as_object() {
+        for (k, v) in o {
+            let _ = write!(
+                h,
+                "<tr><th>{}</th><td>{}</td></tr>",
+                esc(k),
+                esc(&v.to_string())
+            );
+        }
+    }
+    h.push_str("</table></body></html>\n");
+    h
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn base64_matches_rfc4648_vectors() {
+        for (i, o) in [
+            ("", ""),
+            ("f", "Zg=="),
+            ("fo", "Zm8="),
+            ("foo", "Zm9v"),
+            ("foob", "Zm9vYg=="),
+            ("fooba", "Zm9vYmE="),
+            ("foobar", "Zm9vYmFy"),
+        ] {
+            assert_eq!(base64(i.as_bytes()), o);
+        }
+    }
+
+    #[test]
+    fn top_view_is_a_png_of_the_map_extent() {
+        let v = vec![(VoxelKey::new(0, 0, 0), 1.0), (VoxelKey::new(9, 4, 2), 0.0)];
+        let png = top_view_png(&v, VoxelKey::new(0, 0, 0), 2).unwrap();
+        assert_eq!(&png[1..4], b"PNG");
+        // IHDR width and height: 10 x 5 cells at 2 px.
+        assert_eq!(u32::from_be_bytes(png[16..20].try_into().unwrap()), 20);
+        assert_eq!(u32::from_be_bytes(png[20..24].try_into().unwrap()), 10);
+    }
+}

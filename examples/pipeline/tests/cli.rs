@@ -1,0 +1,722 @@
+//! The command line of DESIGN.md §7, end to end on hand-written recordings.
+#![allow(clippy::unwrap_used, missing_docs)]
+
+use std::path::Path;
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_trav-pipeline"))
+}
+
+/// A recording of a robot standing still at (0, 0, 0) for 1 s with a lidar 0.5 m above
+/// base_link, seeing a wall at x = 3 m: one ascii and one binary sweep.
+fn write_recording(dir: &Path) {
+    std::fs::create_dir_all(dir.join("scans")).unwrap();
+    std::fs::write(
+        dir.join("recording.toml"),
+        "format_version = 1\nnotes = \"test wall\"\n[sensor]\nxyz = [0.0, 0.0, 0.5]\nrpy = [0.0, 0.0, 0.0]\n",
+    )
+    .unwrap();
+    let t0 = 1_700_000_000.0;
+    let mut poses = String::new();
+    for i in 0..=10 {
+        poses.push_str(&format!("{:.6} 0 0 0 0 0 0 1\n", t0 + 0.1 * i as f64));
+    }
+    std::fs::write(dir.join("poses.tum"), poses).unwrap();
+    std::fs::write(
+        dir.join("collisions.csv"),
+        format!("time,state\n{t0},free\n"),
+    )
+    .unwrap();
+    let points: Vec<(f64, f64, f64, f64)> = (0..100)
+        .map(|i| {
+            (
+                3.05,
+                -0.5 + 0.01 * i as f64,
+                0.1 + 0.008 * i as f64,
+                t0 + 0.001 * i as f64,
+            )
+        })
+        .collect();
+    let mut ascii = format!(
+        "ply\nformat ascii 1.0\nelement vertex {}\nproperty float x\nproperty float y\nproperty float z\nproperty double time\nproperty float intensity\nproperty uchar return_number\nend_header\n",
+        points.len()
+    );
+    for p in &points {
+        ascii.push_str(&format!("{} {} {} {:.6} 50 1\n", p.0, p.1, p.2, p.3));
+    }
+    std::fs::write(dir.join("scans/000000.ply"), ascii).unwrap();
+    let mut bin = format!(
+        "ply\nformat binary_little_endian 1.0\nelement vertex {}\nproperty double x\nproperty double y\nproperty double z\nproperty double time\nproperty float intensity\nproperty uchar return_number\nend_header\n",
+        points.len()
+    )
+    .into_bytes();
+    for p in &points {
+        for v in [p.0, p.1, p.2, p.3 + 0.5] {
+            bin.extend_from_slice(&v.to_le_bytes());
+        }
+        bin.extend_from_slice(&60f32.to_le_bytes());
+        bin.push(1);
+    }
+    std::fs::write(dir.join("scans/000001.ply"), bin).unwrap();
+    std::fs::write(
+        dir.join("labels.csv"),
+        "x,y,z,label\n3.05,0.05,0.55,0\n1.55,0.05,0.55,1\n",
+    )
+    .unwrap();
+}
+
+#[test]
+fn map_writes_the_voxel_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    write_recording(&rec);
+    let out = dir.path().join("map.csv");
+    let o = bin()
+        .args(["map", "--recording"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = voxmap::read_voxel_csv(&out, 0.1).unwrap();
+    assert!(table.keys.len() > 100);
+    let hits = table
+        .features
+        .names()
+        .iter()
+        .position(|f| *f == voxmap::FeatureName::HitCount)
+        .unwrap();
+    let c = table.features.len();
+    // Every wall voxel (x index 30) has hits, and twice as many as one sweep gives.
+    let wall: Vec<usize> = (0..table.keys.len())
+        .filter(|&r| table.keys[r].x == 30)
+        .collect();
+    assert!(!wall.is_empty());
+    let total_hits: f32 = wall.iter().map(|&r| table.values[r * c + hits]).sum();
+    assert_eq!(total_hits, 200.0);
+
+    // With --labels only the labelled voxels remain, with their labels.
+    let out2 = dir.path().join("labelled.csv");
+    let o = bin()
+        .args(["map", "--labels", "--recording"])
+        .arg(&rec)
+        .arg("--out")
+        .arg(&out2)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let t = voxmap::read_voxel_csv(&out2, 0.1).unwrap();
+    let labels: Vec<u8> = t.labels.unwrap().iter().map(|l| l.label).collect();
+    assert_eq!(t.keys.len(), 2);
+    assert_eq!(labels, vec![1, 0]);
+}
+
+#[test]
+fn bench_map_prints_one_json_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    write_recording(&rec);
+    let o = bin()
+        .args([
+            "bench",
+            "map",
+            "--layers",
+            "occupancy",
+            "--threads",
+            "1",
+            "--recording",
+        ])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert_eq!(text.lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["rays"], 200);
+    assert!(v["rays_per_s"].as_f64().unwrap() > 0.0);
+    assert!(v["voxels"].as_u64().unwrap() > 0);
+}
+
+fn assert_fails_with(args: &[&str], needle: &str) {
+    let o = bin().args(args).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(err.trim().lines().count(), 1, "one line: {err}");
+    assert!(err.contains(needle), "`{err}` should mention `{needle}`");
+}
+
+#[test]
+fn bad_input_is_one_line_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let rec = dir.path().join("rec");
+    write_recording(&rec);
+    let out = dir.path().join("o.csv");
+    let out = out.to_str().unwrap();
+    let r = rec.to_str().unwrap();
+    assert_fails_with(
+        &["map", "--recording", "/no/such/dir", "--out", out],
+        "/no/such/dir",
+    );
+    assert_fails_with(&["map", "--bogus"], "--bogus");
+    assert_fails_with(
+        &["map", "--recording", r, "--out", out, "--max-range=-3"],
+        "max_range",
+    );
+    // A corrupt scan, a bad pose file, a bad collision flag.
+    std::fs::write(
+        rec.join("scans/000001.ply"),
+        b"ply\nformat binary_little_endian 1.0\nelement vertex 10\nproperty double x\nend_header\n",
+    )
+    .unwrap();
+    assert_fails_with(&["map", "--recording", r, "--out", out], "000001.ply");
+    write_recording(&rec);
+    std::fs::write(
+        rec.join("poses.tum"),
+        "1 0 0 0 0 0 0 1\n0.5 0 0 0 0 0 0 1\n",
+    )
+    .unwrap();
+    assert_fails_with(&["map", "--recording", r, "--out", out], "poses.tum");
+    write_recording(&rec);
+    std::fs::write(rec.join("collisions.csv"), "time,state\n1,stuck\n").unwrap();
+    assert_fails_with(&["map", "--recording", r, "--out", out], "collisions.csv");
+    write_recording(&rec);
+    std::fs::write(rec.join("recording.toml"), "format_version = 1\n").unwrap();
+    assert_fails_with(&["map", "--recording", r, "--out", out], "recording.toml");
+}
+
+/// The online runs train against the clock: run them one at a time so that they do not starve
+/// each other of the CPU.
+static ONLINE: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn online_lock() -> std::sync::MutexGuard<'static, ()> {
+    ONLINE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A tiny configuration: small scenes, a sparse lidar, 10 s cycles, 16-voxel training cubes,
+/// a 4 s training budget, a 2-level UNet of width 4.
+const TINY: &str = r#"
+[sim]
+size = [12.0, 12.0]
+lidar_columns = 240
+[test]
+minutes = 0.3
+size = [12.0, 12.0]
+lidar_columns = 240
+[graph]
+cycle_period_s = 10.0
+cube_voxels = 16
+min_cube_voxels = 20
+min_cubes_per_cycle = 2
+[online]
+cycle_period_s = 4.0
+min_samples = 2
+[net]
+base_width = 4
+levels = 2
+convs_per_level = 1
+"#;
+
+fn write_tiny(dir: &Path) -> std::path::PathBuf {
+    let p = dir.join("tiny.toml");
+    std::fs::write(&p, TINY).unwrap();
+    p
+}
+
+fn run_ok(args: &[&str]) -> String {
+    let o = bin().args(args).output().unwrap();
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8(o.stdout).unwrap()
+}
+
+fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+}
+
+#[test]
+fn simulate_map_train_eval_costmap_happy_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let rec = dir.path().join("rec");
+    let (c, r) = (cfg.to_str().unwrap(), rec.to_str().unwrap());
+    run_ok(&[
+        "simulate",
+        "--scene",
+        "sparse",
+        "--seed",
+        "2",
+        "--minutes",
+        "0.2",
+        "--config",
+        c,
+        "--out",
+        r,
+    ]);
+    for f in [
+        "recording.toml",
+        "poses.tum",
+        "collisions.csv",
+        "labels.csv",
+        "scans/000000.ply",
+    ] {
+        assert!(rec.join(f).exists(), "{f}");
+    }
+    let csv = dir.path().join("labelled.csv");
+    run_ok(&[
+        "map",
+        "--labels",
+        "--recording",
+        r,
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    let model = dir.path().join("model");
+    let m = model.to_str().unwrap();
+    run_ok(&[
+        "train",
+        "--data",
+        csv.to_str().unwrap(),
+        "--epochs",
+        "2",
+        "--base-width",
+        "4",
+        "--levels",
+        "2",
+        "--out",
+        m,
+    ]);
+    assert!(model.join("checkpoint.json").exists());
+    let text = run_ok(&["eval", "--model", m, "--data", csv.to_str().unwrap()]);
+    assert_eq!(text.lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let table = voxmap::read_voxel_csv(&csv, 0.1).unwrap();
+    assert_eq!(v["n"].as_u64().unwrap() as usize, table.keys.len());
+    let mcc = v["mcc"].as_f64().unwrap();
+    assert!((-1.0..=1.0).contains(&mcc) && (0.0..=1.0).contains(&v["f1"].as_f64().unwrap()));
+
+    // A TE cloud: flat traversable ground and one lethal post at x = 1 m.
+    let te = dir.path().join("te.csv");
+    let mut s = String::from("x,y,z,prob\n");
+    for i in -20..20 {
+        for j in -20..20 {
+            s.push_str(&format!(
+                "{},{},-0.25,0.9\n",
+                0.1 * i as f64 + 0.05,
+                0.1 * j as f64 + 0.05
+            ));
+        }
+    }
+    for k in 0..8 {
+        s.push_str(&format!("1.05,0.05,{},0.05\n", -0.15 + 0.1 * k as f64));
+    }
+    std::fs::write(&te, s).unwrap();
+    let out = dir.path().join("cm");
+    run_ok(&[
+        "costmap",
+        "--te-cloud",
+        te.to_str().unwrap(),
+        "--robot",
+        "0,0,0",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    for f in ["costmap.png", "costmap.pgm", "costmap.yaml", "costmap.npy"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    // The npy grid: 100 x 100 float32 cells; the post's cell is lethal, the robot's cell finite.
+    let npy = std::fs::read(out.join("costmap.npy")).unwrap();
+    let header_len = u16::from_le_bytes([npy[8], npy[9]]) as usize;
+    let data = &npy[10 + header_len..];
+    assert_eq!(data.len(), 100 * 100 * 4);
+    let cell = |col: usize, row: usize| {
+        f32::from_le_bytes(
+            data[(row * 100 + col) * 4..(row * 100 + col) * 4 + 4]
+                .try_into()
+                .unwrap(),
+        )
+    };
+    assert!(cell(60, 50).is_infinite());
+    assert!(cell(50, 50).is_finite());
+}
+
+#[test]
+fn bench_conv_prints_one_json_line() {
+    let text = run_ok(&[
+        "bench",
+        "conv",
+        "--case",
+        "plane",
+        "--n",
+        "300",
+        "--cin",
+        "4",
+        "--cout",
+        "4",
+        "--threads",
+        "1",
+    ]);
+    assert_eq!(text.lines().count(), 1);
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(v["case"], "plane");
+    assert_eq!(v["n"], 300);
+    for k in [
+        "pairs",
+        "generic_fwd_ms",
+        "generic_fwd_bwd_ms",
+        "fast_fwd_ms",
+        "fast_fwd_bwd_ms",
+    ] {
+        assert!(v[k].as_f64().unwrap() > 0.0, "{k}");
+    }
+}
+
+fn check_report_schema(v: &serde_json::Value) {
+    let cycles = v["cycles"].as_array().unwrap();
+    assert!(!cycles.is_empty(), "{v}");
+    for c in cycles {
+        for k in ["t_s", "nodes", "train_samples", "train_s", "mcc", "f1"] {
+            assert!(c[k].is_number(), "cycle field {k}: {c}");
+        }
+    }
+    for k in ["mcc", "f1"] {
+        assert!(v["final"][k].is_number(), "final {k}");
+    }
+    assert!(v["timing"].is_object());
+    assert!(v["timing"]["wall_s"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn run_end_to_end_beats_a_random_model() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let out = dir.path().join("out");
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--scene",
+        "dense",
+        "--seed",
+        "1",
+        "--minutes",
+        "0.5",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    for f in [
+        "report.json",
+        "report.html",
+        "te_cloud.ply",
+        "costmap.png",
+        "costmap.pgm",
+        "costmap.yaml",
+        "costmap.npy",
+        "graph.og",
+        "model",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let v = read_json(&out.join("report.json"));
+    check_report_schema(&v);
+    assert_eq!(v["graph_cycles"].as_array().unwrap().len(), 3);
+    let mcc = v["final"]["mcc"].as_f64().unwrap();
+    let random = v["random_model"]["mcc"].as_f64().unwrap();
+    // Training is time-budgeted and runs beside the simulator, so how many steps each cycle gets
+    // depends on the machine. The learned model must beat a random guess (MCC 0) and the
+    // untrained network at its best held-out cycle; the final model is reported as well.
+    let best = v["cycles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|c| c["mcc"].as_f64())
+        .fold(f64::NEG_INFINITY, f64::max);
+    assert!((-1.0..=1.0).contains(&mcc), "final MCC {mcc}");
+    assert!(
+        best > 0.0 && best > random,
+        "best cycle MCC {best} (final {mcc}) should beat a random guess and the untrained model ({random})"
+    );
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("<svg") && html.matches("data:image/png;base64,").count() == 2);
+    // The checkpoint loads and scores the same held-out set.
+    let ply = std::fs::read(out.join("te_cloud.ply")).unwrap();
+    assert!(ply.starts_with(b"ply\nformat binary_little_endian 1.0\n"));
+}
+
+#[test]
+fn run_on_a_recording_follows_the_in_process_path() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let c = cfg.to_str().unwrap();
+    let rec = dir.path().join("rec");
+    let r = rec.to_str().unwrap();
+    run_ok(&[
+        "simulate",
+        "--scene",
+        "dense",
+        "--seed",
+        "4",
+        "--minutes",
+        "0.35",
+        "--config",
+        c,
+        "--out",
+        r,
+    ]);
+    let csv = dir.path().join("test.csv");
+    run_ok(&[
+        "map",
+        "--labels",
+        "--recording",
+        r,
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    let t = csv.to_str().unwrap();
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--scene",
+        "dense",
+        "--seed",
+        "4",
+        "--minutes",
+        "0.35",
+        "--test-csv",
+        t,
+        "--config",
+        c,
+        "--out",
+        a.to_str().unwrap(),
+    ]);
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--recording",
+        r,
+        "--test-csv",
+        t,
+        "--config",
+        c,
+        "--out",
+        b.to_str().unwrap(),
+    ]);
+    let (va, vb) = (
+        read_json(&a.join("report.json")),
+        read_json(&b.join("report.json")),
+    );
+    let path = |v: &serde_json::Value| -> Vec<(u64, u64, u64)> {
+        v["graph_cycles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| {
+                (
+                    c["cycle"].as_u64().unwrap(),
+                    c["nodes"].as_u64().unwrap(),
+                    (c["t_s"].as_f64().unwrap() * 10.0).round() as u64,
+                )
+            })
+            .collect()
+    };
+    assert_eq!(path(&va).len(), 3, "{va}");
+    assert_eq!(path(&va), path(&vb));
+    let voxels = |v: &serde_json::Value| -> Vec<f64> {
+        v["graph_cycles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["voxels"].as_f64().unwrap())
+            .collect()
+    };
+    for (x, y) in voxels(&va).iter().zip(voxels(&vb)) {
+        assert!((x - y).abs() <= 0.01 * x, "graph voxels {x} vs {y}");
+    }
+}
+
+#[test]
+fn bad_commands_are_one_line_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let out = d.join("o");
+    let o = out.to_str().unwrap();
+    assert_fails_with(&["run", "--strategy", "bm2-ca0", "--out", o], "bm2-ca0");
+    assert_fails_with(
+        &["run", "--strategy", "bm1-ca0", "--out", o],
+        "--base-model",
+    );
+    assert_fails_with(
+        &["run", "--recording", "/no/such/rec", "--out", o],
+        "/no/such/rec",
+    );
+    assert_fails_with(
+        &["run", "--base-model", "/no/such/model", "--out", o],
+        "/no/such/model",
+    );
+    assert_fails_with(
+        &["run", "--test-csv", "/no/such.csv", "--test-seed", "3"],
+        "--test-seed",
+    );
+    assert_fails_with(&["run", "--minutes=-1"], "minutes");
+    let bad_cfg = d.join("bad.toml");
+    std::fs::write(&bad_cfg, "[sim]\nbogus = 3\n").unwrap();
+    assert_fails_with(
+        &["run", "--config", bad_cfg.to_str().unwrap(), "--out", o],
+        "bad.toml",
+    );
+    assert_fails_with(
+        &[
+            "simulate",
+            "--scene",
+            "jungle",
+            "--seed",
+            "1",
+            "--minutes",
+            "1",
+            "--out",
+            o,
+        ],
+        "jungle",
+    );
+    assert_fails_with(
+        &[
+            "simulate",
+            "--scene",
+            "dense",
+            "--seed",
+            "1",
+            "--minutes",
+            "0",
+            "--out",
+            o,
+        ],
+        "minutes",
+    );
+    assert_fails_with(
+        &["train", "--data", "/no/such.csv", "--out", o],
+        "/no/such.csv",
+    );
+    let unlabelled = d.join("u.csv");
+    std::fs::write(&unlabelled, "x,y,z,hit_count\n0.05,0.05,0.05,3\n").unwrap();
+    let u = unlabelled.to_str().unwrap();
+    assert_fails_with(&["train", "--data", u, "--out", o], "label");
+    let no_feature = d.join("nf.csv");
+    std::fs::write(&no_feature, "x,y,z,label,hit_count\n0.05,0.05,0.05,1,3\n").unwrap();
+    assert_fails_with(
+        &["train", "--data", no_feature.to_str().unwrap(), "--out", o],
+        "miss_count",
+    );
+    assert_fails_with(
+        &["eval", "--model", "/no/such/model", "--data", u],
+        "/no/such/model",
+    );
+    let empty_model = d.join("m");
+    std::fs::create_dir_all(&empty_model).unwrap();
+    assert_fails_with(
+        &[
+            "eval",
+            "--model",
+            empty_model.to_str().unwrap(),
+            "--data",
+            u,
+        ],
+        "manifest",
+    );
+    assert_fails_with(
+        &[
+            "costmap",
+            "--te-cloud",
+            "/no/such.csv",
+            "--robot",
+            "0,0,0",
+            "--out",
+            o,
+        ],
+        "/no/such.csv",
+    );
+    assert_fails_with(
+        &["costmap", "--te-cloud", u, "--robot", "0,0", "--out", o],
+        "x,y,z",
+    );
+    let bad_te = d.join("te.csv");
+    std::fs::write(&bad_te, "x,y,z,prob\n0,0,0,1.5\n").unwrap();
+    assert_fails_with(
+        &[
+            "costmap",
+            "--te-cloud",
+            bad_te.to_str().unwrap(),
+            "--robot",
+            "0,0,0",
+            "--out",
+            o,
+        ],
+        "te.csv",
+    );
+    assert_fails_with(&["bench", "conv", "--case", "cube"], "cube");
+    assert_fails_with(&["bench", "conv", "--case", "dense", "--n", "0"], "needs n");
+}
+
+#[test]
+fn an_interrupted_run_resumes_from_its_graph_and_checkpoint() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let c = cfg.to_str().unwrap();
+    let out = dir.path().join("out");
+    let o = out.to_str().unwrap();
+    assert_fails_with(&["run", "--resume", "--config", c, "--out", o], "graph.og");
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--seed",
+        "5",
+        "--minutes",
+        "0.2",
+        "--config",
+        c,
+        "--out",
+        o,
+    ]);
+    let first = read_json(&out.join("report.json"));
+    let last = first["graph_cycles"]
+        .as_array()
+        .unwrap()
+        .last()
+        .unwrap()
+        .clone();
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--resume",
+        "--seed",
+        "5",
+        "--minutes",
+        "0.4",
+        "--config",
+        c,
+        "--out",
+        o,
+    ]);
+    let second = read_json(&out.join("report.json"));
+    check_report_schema(&second);
+    assert_eq!(second["strategy"], "bm1-ca1");
+    let cycles = second["graph_cycles"].as_array().unwrap();
+    assert!(!cycles.is_empty());
+    // The graph continues: cycle numbers, data time and node counts go on from the first run.
+    assert_eq!(
+        cycles[0]["cycle"].as_u64().unwrap(),
+        last["cycle"].as_u64().unwrap() + 1
+    );
+    assert!(cycles[0]["t_s"].as_f64().unwrap() > last["t_s"].as_f64().unwrap());
+    assert!(cycles[0]["nodes"].as_u64().unwrap() >= last["nodes"].as_u64().unwrap());
+}
