@@ -11,6 +11,25 @@ use voxmap::{FeatureName, FeatureSet, Voxel, VoxelKey};
 /// Edge of the cubes that tile a labelled voxel set, voxels (DESIGN.md §4: 32 voxels, 3.2 m).
 pub const CUBE_VOXELS: i32 = 32;
 
+/// Row indices of `keys` grouped by cube `floor(key / cube)`, cubes in key order.
+fn group_by_cube<'a>(
+    keys: impl Iterator<Item = &'a VoxelKey>,
+    cube: i32,
+) -> BTreeMap<[i32; 3], Vec<usize>> {
+    let mut cubes: BTreeMap<[i32; 3], Vec<usize>> = BTreeMap::new();
+    for (i, k) in keys.enumerate() {
+        cubes
+            .entry([
+                k.x.div_euclid(cube),
+                k.y.div_euclid(cube),
+                k.z.div_euclid(cube),
+            ])
+            .or_default()
+            .push(i);
+    }
+    cubes
+}
+
 /// A voxel with its features and an optional label (1 TR, 0 NTR).
 pub type LabelledVoxel = (VoxelKey, Voxel, Option<u8>);
 
@@ -24,17 +43,7 @@ pub fn tile(
     min_voxels: usize,
     need_label: bool,
 ) -> Vec<Sample> {
-    let mut cubes: BTreeMap<[i32; 3], Vec<usize>> = BTreeMap::new();
-    for (i, (k, _, _)) in voxels.iter().enumerate() {
-        cubes
-            .entry([
-                k.x.div_euclid(cube),
-                k.y.div_euclid(cube),
-                k.z.div_euclid(cube),
-            ])
-            .or_default()
-            .push(i);
-    }
+    let cubes = group_by_cube(voxels.iter().map(|(k, _, _)| k), cube);
     let names = set.names();
     let mut out = Vec::with_capacity(cubes.len());
     for (c, rows) in cubes {
@@ -178,17 +187,7 @@ pub fn predict_voxels(
     set: &FeatureSet,
     cube: i32,
 ) -> Result<Vec<f32>> {
-    let mut cubes: BTreeMap<[i32; 3], Vec<usize>> = BTreeMap::new();
-    for (i, (k, _)) in voxels.iter().enumerate() {
-        cubes
-            .entry([
-                k.x.div_euclid(cube),
-                k.y.div_euclid(cube),
-                k.z.div_euclid(cube),
-            ])
-            .or_default()
-            .push(i);
-    }
+    let cubes = group_by_cube(voxels.iter().map(|(k, _)| k), cube);
     let names = set.names();
     let mut out = vec![0.0f32; voxels.len()];
     for rows in cubes.values() {
