@@ -94,6 +94,12 @@ pub struct ColMapConfig {
     pub robot_box: RobotBox,
     /// The box a collision state marks non-traversable (ahead of the front plate), `base_link`.
     pub collision_box: RobotBox,
+    /// A collision state leaves the bottom of its box this high above the box's minimum z
+    /// unlabelled, metres (`0` = the whole box, as in DESIGN.md §4). The collision box reaches
+    /// down to the ground contact, so without a clearance the traversable ground in front of
+    /// every bumped obstacle is labelled NTR along with the obstacle.
+    #[serde(default)]
+    pub collision_ground_clearance_m: f64,
     /// Inverse sensor model: `p(TR)` of a voxel in the robot box of a free state.
     pub u_free: f64,
     /// Inverse sensor model: `p(TR)` of a voxel in the collision box of a collision state.
@@ -118,6 +124,7 @@ impl Default for ColMapConfig {
             free_holdoff_after_collision_s: 1.5,
             robot_box: RobotBox::new([-0.8, -0.35, -0.5], [0.2, 0.35, 0.8]),
             collision_box: RobotBox::new([0.1, -0.35, -0.5], [0.4, 0.35, 0.8]),
+            collision_ground_clearance_m: 0.0,
             u_free: 0.55,
             u_collision: 0.05,
             prior: 0.5,
@@ -195,6 +202,14 @@ impl ColMapConfig {
         }
         self.robot_box.validate("robot_box")?;
         self.collision_box.validate("collision_box")?;
+        let height = self.collision_box.max[2] - self.collision_box.min[2];
+        let clearance = self.collision_ground_clearance_m;
+        if !(clearance.is_finite() && clearance >= 0.0 && clearance < height) {
+            return Err(ColMapError::InvalidConfig {
+                field: "collision_ground_clearance_m",
+                reason: format!("must be in [0, collision box height {height}), got {clearance}"),
+            });
+        }
         Ok(())
     }
 

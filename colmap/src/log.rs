@@ -302,14 +302,16 @@ impl StateLog {
         std::mem::size_of::<Self>() + self.states.capacity() * std::mem::size_of::<RobotState>()
     }
 
-    /// The oriented box a state updates: `collision_box` for a collision, else `robot_box`.
+    /// The oriented box a state updates: `collision_box` (less its ground clearance,
+    /// [`ColMapConfig::collision_ground_clearance_m`]) for a collision, else `robot_box`.
     pub fn state_box(&self, state: &RobotState) -> OrientedBox {
-        let b = if state.collision {
-            &self.config.collision_box
+        if state.collision {
+            let mut b = self.config.collision_box;
+            b.min[2] += self.config.collision_ground_clearance_m;
+            OrientedBox::from_state(&state.pose, &b)
         } else {
-            &self.config.robot_box
-        };
-        OrientedBox::from_state(&state.pose, b)
+            OrientedBox::from_state(&state.pose, &self.config.robot_box)
+        }
     }
 
     /// The dense collision map of every voxel touched by a state in `window`.

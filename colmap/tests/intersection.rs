@@ -133,3 +133,38 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn ground_clearance_leaves_the_bottom_of_the_collision_box_unlabelled() {
+    // Robot at (5, 5, 1) facing +y: the collision box spans world z 0.5..1.8. With a 0.15 m
+    // clearance it spans z 0.65..1.8: the layers z 5 (0.5..0.6) and everything below lose
+    // their update, z 6 (0.6..0.7, partly above 0.65) keeps it.
+    let pose = pose_xyz_yaw(5.0, 5.0, 1.0, std::f64::consts::FRAC_PI_2);
+    let keys_with = |clearance: f64| -> BTreeSet<VoxelKey> {
+        let mut log = ColMapConfig {
+            collision_ground_clearance_m: clearance,
+            ..Default::default()
+        }
+        .build()
+        .unwrap();
+        log.push(0.0, pose, true).unwrap();
+        let window = colmap::TimeWindow::new(-1.0, 1.0).unwrap();
+        log.collision_map(window).unwrap().keys().copied().collect()
+    };
+    let full = keys_with(0.0);
+    let raised = keys_with(0.15);
+    assert_eq!(full.len(), 8 * 3 * 13);
+    assert_eq!(raised.len(), 8 * 3 * 12);
+    assert!(raised.iter().all(|k| (6..=17).contains(&k.z)));
+    let expected: BTreeSet<VoxelKey> = full.iter().filter(|k| k.z >= 6).copied().collect();
+    assert_eq!(raised, expected);
+    // A clearance as tall as the box leaves nothing: rejected.
+    assert!(
+        ColMapConfig {
+            collision_ground_clearance_m: 1.3,
+            ..Default::default()
+        }
+        .build()
+        .is_err()
+    );
+}

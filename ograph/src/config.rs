@@ -84,6 +84,11 @@ pub struct OGraphConfig {
     /// and observed flag (robot box corners are < 0.9 m from `base_link`, plus the motion
     /// between snapshots).
     pub robot_reach_m: f64,
+    /// Which voxels of a node's region enter its training cube: `None` = all of them, the
+    /// collision-map voxels without lidar returns (free space inside the robot boxes) included;
+    /// `Some(filter)` = only voxels the filter keeps (e.g. `WithReturns`, the voxels an
+    /// estimator sees in a live map). Not in DESIGN.md; `None` keeps its behaviour.
+    pub sample_filter: Option<VoxelFilter>,
     /// Edge of a training cube, voxels.
     pub cube_voxels: u32,
     /// A cube is a training sample only with at least this many voxels.
@@ -110,6 +115,7 @@ impl Default for OGraphConfig {
             snapshot_margin_m: 0.5,
             voxel_filter: VoxelFilter::WithReturns,
             robot_reach_m: 1.5,
+            sample_filter: None,
             cube_voxels: 32,
             min_cube_voxels: 100,
             min_labelled_voxels: 1,

@@ -9,7 +9,7 @@ use serde::{Deserialize, Serialize};
 use voxmap::{Voxel, VoxelKey};
 
 use crate::batch::{MapBatch, RESOLUTION_TOLERANCE};
-use crate::config::OGraphConfig;
+use crate::config::{OGraphConfig, VoxelFilter};
 use crate::error::{OGraphError, Result};
 
 /// Identifier of a node: its index in creation (time) order.
@@ -247,6 +247,12 @@ impl OGraph {
     /// The configuration in use.
     pub fn config(&self) -> &OGraphConfig {
         &self.config
+    }
+
+    /// Changes which voxels enter training cubes ([`OGraphConfig::sample_filter`]), e.g. for a
+    /// graph loaded from a file written with another setting. Stored voxels are unchanged.
+    pub fn set_sample_filter(&mut self, filter: Option<VoxelFilter>) {
+        self.config.sample_filter = filter;
     }
 
     /// Every node, in id (creation) order.

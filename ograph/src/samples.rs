@@ -130,7 +130,11 @@ impl OGraph {
             updated_cycle: node.updated_cycle,
         };
         let names = set.names();
+        let filter = self.config.sample_filter;
         self.for_each_in_region(&node, Some((origin, last)), |k, v| {
+            if filter.is_some_and(|f| !f.keeps(&v.voxel)) {
+                return;
+            }
             s.coords
                 .push([k.x - origin.x, k.y - origin.y, k.z - origin.z]);
             s.features.extend(names.iter().map(|&f| v.voxel.feature(f)));

@@ -149,3 +149,49 @@ fn thresholds_and_change_flags() {
     assert!(remaining.samples.iter().all(|s| s.len() == max));
     assert!(!remaining.is_empty());
 }
+
+#[test]
+fn a_sample_filter_keeps_exactly_the_voxels_it_passes() {
+    let config = OGraphConfig::default();
+    let (mut log, mut buffer, mut graph) = setup(&config);
+    run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 40.0);
+    let set = FeatureSet::ohm();
+    let all = graph.samples(&set);
+    let filtered_graph = {
+        let mut g = graph.clone();
+        g.set_sample_filter(Some(ograph::VoxelFilter::WithReturns));
+        g
+    };
+    let filtered = filtered_graph.samples(&set);
+    assert!(!filtered.is_empty());
+    let mut dropped = 0;
+    for s in &filtered.samples {
+        let full: &TrainingSample = all
+            .samples
+            .iter()
+            .find(|a| a.node_id == s.node_id)
+            .expect("a filtered cube is a cube of the unfiltered graph");
+        // Brute force: the unfiltered cube's rows whose graph voxel has returns.
+        let submap: std::collections::BTreeMap<VoxelKey, ograph::GraphVoxel> =
+            graph.submap(s.node_id).unwrap().into_iter().collect();
+        let keep: Vec<usize> = (0..full.len())
+            .filter(|&i| {
+                let c = full.coords[i];
+                let k = full.origin.offset(c[0], c[1], c[2]);
+                ograph::VoxelFilter::WithReturns.keeps(&submap[&k].voxel)
+            })
+            .collect();
+        dropped += full.len() - keep.len();
+        assert_eq!(s.len(), keep.len());
+        for (j, &i) in keep.iter().enumerate() {
+            assert_eq!(s.coords[j], full.coords[i]);
+            assert_eq!(s.label_mask[j], full.label_mask[i]);
+            assert_eq!(s.labels[j], full.labels[i]);
+        }
+    }
+    // The robot-box voxels without returns are what the filter removes.
+    assert!(
+        dropped > 0,
+        "the fixture has labelled voxels without returns"
+    );
+}

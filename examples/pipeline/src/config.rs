@@ -9,7 +9,7 @@ use clap::ValueEnum;
 use colmap::ColMapConfig;
 use costmap::CostmapConfig;
 use forest_sim::{DriftConfig, ScenePreset, SimConfig};
-use ograph::OGraphConfig;
+use ograph::{OGraphConfig, VoxelFilter};
 use serde::{Deserialize, Serialize};
 use trav_net::{CycleMode, InitSource, OnlineConfig, Strategy, TrainConfig};
 use voxmap::VoxMapConfig;
@@ -113,6 +113,14 @@ pub struct NetSetup {
 /// past it; 35 s keeps the whole cycle inside δt = 40 s.
 pub const TRAIN_BUDGET_S: f64 = 35.0;
 
+/// Height above the collision box's bottom (the ground contact) that a collision state leaves
+/// unlabelled, metres. DESIGN.md §4's collision box reaches the ground, so every bump would
+/// label the traversable ground in front of the obstacle NTR: measured on the default run
+/// (labels against the simulator's ground truth), 0.15 m halves the NTR labels on TR voxels
+/// (1315 → 598) and raises the labels' MCC from 0.67 to 0.77. Trunks, logs and dense bushes
+/// rise well above it.
+pub const COLLISION_GROUND_CLEARANCE_M: f64 = 0.15;
+
 /// Every parameter of `trav-pipeline run`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -149,8 +157,18 @@ impl Default for RunConfig {
             sim: SimSetup::default(),
             test: TestSetup::default(),
             map: VoxMapConfig::default(),
-            colmap: ColMapConfig::default(),
-            graph: OGraphConfig::default(),
+            colmap: ColMapConfig {
+                collision_ground_clearance_m: COLLISION_GROUND_CLEARANCE_M,
+                ..ColMapConfig::default()
+            },
+            // Train on the voxels the estimator sees in a live map (those with returns), not
+            // on the free space inside the robot boxes: 80 % of the labelled graph voxels are
+            // such free space, which made the training cubes larger, their statistics unlike
+            // the map's, and the held-out MCC fall from cycle to cycle.
+            graph: OGraphConfig {
+                sample_filter: Some(VoxelFilter::WithReturns),
+                ..OGraphConfig::default()
+            },
             online: OnlineConfig {
                 strategy: Strategy {
                     init: InitSource::Random,
@@ -180,8 +198,24 @@ impl RunConfig {
         };
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("{}: cannot read", path.display()))?;
-        toml::from_str(&text)
-            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.message().replace('\n', " ")))
+        Self::from_toml(&text)
+            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), e.replace('\n', " ")))
+    }
+
+    /// Parses a TOML config laid over the defaults key by key: a table in the file (say
+    /// `[graph]` with only `cycle_period_s`) keeps every other key of the run's default, not
+    /// of that section type's `Default` (the run's defaults differ from the crates' in places).
+    ///
+    /// # Errors
+    /// A message for malformed TOML, unknown keys or values of the wrong type.
+    pub fn from_toml(text: &str) -> std::result::Result<Self, String> {
+        let user: toml::Table = toml::from_str(text).map_err(|e| e.message().to_string())?;
+        let mut merged =
+            toml::Table::try_from(Self::default()).map_err(|e| format!("defaults: {e}"))?;
+        merge(&mut merged, user);
+        toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.message().to_string())
     }
 
     /// The online network config with the `[net]` overrides applied.
@@ -233,6 +267,18 @@ impl RunConfig {
     }
 }
 
+/// Lays `over` onto `base`: tables merge key by key, every other value replaces.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (key, value) in over {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used)]
@@ -244,14 +290,24 @@ mod tests {
         let text = toml::to_string(&c).unwrap();
         let back: RunConfig = toml::from_str(&text).unwrap();
         assert_eq!(back, c);
-        let partial: RunConfig =
-            toml::from_str("[sim]\nlidar_columns = 90\n[graph]\ncycle_period_s = 10.0\n").unwrap();
+        let partial =
+            RunConfig::from_toml("[sim]\nlidar_columns = 90\n[graph]\ncycle_period_s = 10.0\n")
+                .unwrap();
         assert_eq!(partial.sim.lidar_columns, 90);
         assert_eq!(partial.graph.cycle_period_s, 10.0);
         assert_eq!(partial.map, VoxMapConfig::default());
+        assert_eq!(partial.colmap.collision_ground_clearance_m, 0.15);
+        assert_eq!(partial.graph.sample_filter, Some(VoxelFilter::WithReturns));
         assert_eq!(partial.online.strategy.to_string(), "bm0-ca1");
-        assert!(toml::from_str::<RunConfig>("bogus = 1\n").is_err());
-        let net: RunConfig = toml::from_str("[net]\nbase_width = 4\nlevels = 2\n").unwrap();
+        // A nested section keeps the run's defaults of its other keys.
+        let train = RunConfig::from_toml("[online.train]\nlr = 0.001\n").unwrap();
+        assert_eq!(train.online.train.lr, 0.001);
+        assert_eq!(train.online.train.batch_size, ONLINE_BATCH_CUBES);
+        assert!(RunConfig::from_toml("bogus = 1\n").is_err());
+        assert!(RunConfig::from_toml("[graph]\nbogus = 1\n").is_err());
+        assert!(RunConfig::from_toml("[graph]\ncycle_period_s = \"x\"\n").is_err());
+        assert!(RunConfig::from_toml("[graph\n").is_err());
+        let net = RunConfig::from_toml("[net]\nbase_width = 4\nlevels = 2\n").unwrap();
         let n = net.online_net();
         assert_eq!((n.base_width, n.levels, n.convs_per_level), (4, 2, 2));
     }

@@ -3,14 +3,17 @@
 //! snapshot of the local map every second, and every cycle period a map batch folded into
 //! the OGraph. The same code maps the training data and the held-out test scene.
 
+use std::collections::HashMap;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
+use colmap::Label;
 use colmap::{ColMapConfig, RobotBox, StateLog};
 use nalgebra::{Isometry3, Point3};
-use ograph::{OGraph, OGraphConfig, SnapshotBuffer, UpdateReport};
+use ograph::{OGraph, OGraphConfig, SnapshotBuffer, UpdateReport, VoxelFilter};
 use serde::Serialize;
-use voxmap::{VoxMapConfig, VoxelMap};
+use trav_net::ConfusionMatrix;
+use voxmap::{VoxMapConfig, VoxelKey, VoxelMap};
 
 use crate::source::{Event, Source};
 
@@ -53,6 +56,69 @@ pub struct GraphCycle {
     pub batch_voxels: usize,
     /// Wall time of batch + update, seconds.
     pub update_s: f64,
+    /// The graph's self-supervised labels against ground truth, when the data has it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub label_quality: Option<LabelQuality>,
+}
+
+/// Self-supervised labels of a graph compared with ground truth (the simulator's, or a
+/// recording's `labels.csv`): how good is the supervision the learner gets?
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LabelQuality {
+    /// Labelled TR, truth TR.
+    pub tr_tr: usize,
+    /// Labelled TR, truth NTR.
+    pub tr_ntr: usize,
+    /// Labelled NTR, truth TR.
+    pub ntr_tr: usize,
+    /// Labelled NTR, truth NTR.
+    pub ntr_ntr: usize,
+    /// Labelled TR, no truth (free space by the ground truth: lidar noise or pose drift).
+    pub tr_none: usize,
+    /// Labelled NTR, no truth (free space by the ground truth: lidar noise or pose drift).
+    pub ntr_none: usize,
+    /// Labelled TR without returns (free space the robot drove through); not counted above.
+    pub tr_free: usize,
+    /// Labelled NTR without returns (free space in a collision box); not counted above.
+    pub ntr_free: usize,
+    /// Matthews correlation of the labels with the truth (over voxels that have both).
+    pub mcc: f64,
+}
+
+impl LabelQuality {
+    /// Compares every labelled voxel of `graph` that has returns with `truth` (1 TR, 0 NTR
+    /// per voxel key), and counts the labelled ones without returns.
+    pub fn of(graph: &OGraph, truth: &HashMap<VoxelKey, u8>) -> Self {
+        let mut q = Self::default();
+        for (key, v) in graph.voxels() {
+            if !VoxelFilter::WithReturns.keeps(&v.voxel) {
+                match v.label {
+                    Label::Traversable => q.tr_free += 1,
+                    Label::NonTraversable => q.ntr_free += 1,
+                    Label::Unlabelled => {}
+                }
+                continue;
+            }
+            let t = truth.get(&key).copied();
+            match (v.label, t) {
+                (Label::Unlabelled, _) => {}
+                (Label::Traversable, Some(1)) => q.tr_tr += 1,
+                (Label::Traversable, Some(_)) => q.tr_ntr += 1,
+                (Label::Traversable, None) => q.tr_none += 1,
+                (Label::NonTraversable, Some(1)) => q.ntr_tr += 1,
+                (Label::NonTraversable, Some(_)) => q.ntr_ntr += 1,
+                (Label::NonTraversable, None) => q.ntr_none += 1,
+            }
+        }
+        q.mcc = ConfusionMatrix {
+            tp: q.tr_tr as u64,
+            tn: q.ntr_ntr as u64,
+            fp: q.ntr_tr as u64,
+            fn_: q.tr_ntr as u64,
+        }
+        .mcc();
+        q
+    }
 }
 
 /// The front end's parameters.
@@ -199,6 +265,7 @@ impl FrontEnd {
             voxels: report.voxels,
             batch_voxels: report.batch_voxels,
             update_s,
+            label_quality: None,
         })
     }
 

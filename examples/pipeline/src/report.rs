@@ -356,7 +356,41 @@ pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
             f(r.f1)
         );
     }
-    h.push_str("</table><h3>Timing (s)</h3><table>");
+    h.push_str("</table>");
+    if report
+        .graph_cycles
+        .iter()
+        .any(|g| g.label_quality.is_some())
+    {
+        h.push_str(
+            "<h3>Self-supervised labels against ground truth (voxels with returns)</h3>\
+             <table><tr><th>graph cycle</th><th>t (s)</th><th>nodes</th><th>TR: truth TR</th>\
+             <th>TR: truth NTR</th><th>NTR: truth TR</th><th>NTR: truth NTR</th>\
+             <th>no truth (TR / NTR)</th><th>free space (TR / NTR)</th><th>label MCC</th></tr>",
+        );
+        for g in &report.graph_cycles {
+            if let Some(q) = &g.label_quality {
+                let _ = write!(
+                    h,
+                    "<tr><td>{}</td><td>{:.0}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td><td>{}</td></tr>",
+                    g.cycle,
+                    g.t_s,
+                    g.nodes,
+                    q.tr_tr,
+                    q.tr_ntr,
+                    q.ntr_tr,
+                    q.ntr_ntr,
+                    q.tr_none,
+                    q.ntr_none,
+                    q.tr_free,
+                    q.ntr_free,
+                    f(q.mcc)
+                );
+            }
+        }
+        h.push_str("</table>");
+    }
+    h.push_str("<h3>Timing (s)</h3><table>");
     if let Some(o) = report.timing.as_object() {
         for (k, v) in o {
             let _ = write!(

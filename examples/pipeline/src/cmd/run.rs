@@ -32,7 +32,7 @@ use crate::data::{
     CUBE_VOXELS, LabelledVoxel, feature_names, from_graph_sample, predict_voxels,
     read_labelled_csv, score, tile,
 };
-use crate::frontend::{FrontEnd, GraphCycle};
+use crate::frontend::{FrontEnd, GraphCycle, LabelQuality};
 use crate::ply::{PlyColumn, PlyType, write_ply};
 use crate::recording::{Recording, read_labels};
 use crate::report::{
@@ -103,7 +103,9 @@ struct TestSet {
     samples: Vec<Sample>,
 }
 
-/// Labelled voxels of a front end's graph: observed voxels with a ground-truth label.
+/// The test voxels of a front end's graph: every voxel with lidar returns (what the
+/// estimator sees in a live map) as network input, with its ground-truth label where it has
+/// one (only those are scored).
 fn graph_test_voxels(
     front: &FrontEnd,
     label: impl Fn(&VoxelKey) -> Option<u8>,
@@ -112,8 +114,8 @@ fn graph_test_voxels(
         .graph
         .voxels()
         .into_iter()
-        .filter(|(_, g)| g.observed())
-        .filter_map(|(k, g)| label(&k).map(|l| (k, g.voxel, Some(l))))
+        .filter(|(_, g)| VoxelFilter::WithReturns.keeps(&g.voxel))
+        .map(|(k, g)| (k, g.voxel, label(&k)))
         .collect()
 }
 
@@ -286,11 +288,32 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     };
 
     // The data source (opened first: a bad recording fails before any work).
-    let mut source: Box<dyn Source> = match &a.recording {
-        Some(dir) => Box::new(ReplaySource::new(Recording::open(dir)?)),
-        None => Box::new(SimSource::new(
-            config.training_sim(a.scene, a.seed, a.minutes),
-        )?),
+    // Ground truth of the training data, when it has one: only to report how good the
+    // self-supervised labels are (never seen by training).
+    let res = config.map.resolution;
+    let (mut source, truth): (Box<dyn Source>, Option<HashMap<VoxelKey, u8>>) = match &a.recording {
+        Some(dir) => {
+            let rec = Recording::open(dir)?;
+            let labels = rec.dir.join("labels.csv");
+            let truth = if labels.exists() {
+                Some(read_labels(&labels, res)?)
+            } else {
+                None
+            };
+            (Box::new(ReplaySource::new(rec)), truth)
+        }
+        None => {
+            let src = SimSource::new(config.training_sim(a.scene, a.seed, a.minutes))?;
+            let truth = src
+                .simulator()
+                .scene()
+                .ground_truth(res)
+                .context("training scene ground truth")?
+                .iter()
+                .map(|(k, l)| (*k, l.label()))
+                .collect();
+            (Box::new(src), Some(truth))
+        }
     };
     let source_name = match &a.recording {
         Some(dir) => format!("recording {}", dir.display()),
@@ -371,8 +394,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let (t0, duration) = source.span();
     let mut front = FrontEnd::new(&config.front_end(), source.robot_boxes())?;
     let mut skip_until = None;
-    if let Some(g) = resumed {
+    if let Some(mut g) = resumed {
         skip_until = g.last_time();
+        g.set_sample_filter(config.graph.sample_filter);
         front.graph = g;
         front.set_start(t0);
         say(&format!(
@@ -447,7 +471,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         Ok(())
     };
     let mut submit = |front: &mut FrontEnd,
-                      gc: GraphCycle,
+                      mut gc: GraphCycle,
                       submissions: &mut Vec<Submission>,
                       samples_s: &mut f64,
                       save_s: &mut f64|
@@ -476,6 +500,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             });
         }
         *samples_s += t.elapsed().as_secs_f64();
+        gc.label_quality = truth.as_ref().map(|t| LabelQuality::of(&front.graph, t));
         let t = Instant::now();
         front
             .graph
@@ -576,7 +601,6 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         &robot,
         config.te_cloud_half_extent_m,
     )?;
-    let res = config.map.resolution;
     write_te_cloud(&a.out.join("te_cloud.ply"), &te, res)?;
     let te_voxels: Vec<TeVoxel> = te.iter().map(|(k, p)| TeVoxel::new(*k, *p)).collect();
     let costmap = Costmap::build(&te_voxels, &robot, &config.costmap)
