@@ -8,13 +8,13 @@ use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
 
 use crate::VoxelKey;
-use crate::chunk::{CHUNK_VOXELS, Chunk, MeanEntry, initial_cov};
+use crate::chunk::{CHUNK_BITS, CHUNK_VOXELS, Chunk, MeanEntry, initial_cov};
 use crate::config::{VoxMapConfig, logit};
 use crate::error::{Result, VoxMapError};
 use crate::key::ChunkKey;
 use crate::ndt;
 use crate::voxel::{FeatureMatrix, FeatureSet, Voxel};
-use crate::walk::walk_segment;
+use crate::walk::{ChunkRun, SegmentWalk};
 
 /// One lidar return as a ray from the sensor origin to the measured point.
 ///
@@ -178,8 +178,9 @@ enum RayPlan {
 pub struct VoxelMap {
     config: VoxMapConfig,
     params: Params,
-    /// Chunks, sharded by [`shard_of`]: integration runs one thread per shard, each walking
-    /// every ray and updating only its own chunks, so every voxel sees its updates in ray order
+    /// Chunks, sharded by [`shard_of`]: integration runs one thread per shard, each following
+    /// every ray, walking voxel by voxel only through the cells it owns (and jumping over the
+    /// others) and updating only its own chunks, so every voxel sees its updates in ray order
     /// whatever the thread count.
     shards: Vec<Shard>,
     /// Inclusive chunk-key bounds of the local map, once a centre is set.
@@ -208,14 +209,21 @@ impl Shard {
     }
 }
 
-/// The shard owning chunk `c` among `n`: neighbouring chunks alternate, so every ray's work
-/// spreads over all shards.
+/// log2 of the edge, in chunks, of the cubic cells whose chunks one shard owns.
+const SHARD_CELL_BITS: u32 = 1;
+
+/// The shard owning chunk `c` among `n`: neighbouring cells of `2^SHARD_CELL_BITS` chunks per
+/// side alternate, so every ray's work spreads over all shards, and a shard skips the cells it
+/// does not own in one jump each.
 #[inline]
 fn shard_of(c: ChunkKey, n: usize) -> usize {
-    if n == 1 {
-        0
+    let b = SHARD_CELL_BITS;
+    let sum = (c.x >> b) as i64 + (c.y >> b) as i64 + (c.z >> b) as i64;
+    if n.is_power_of_two() {
+        // Two's complement: the low bits are the Euclidean remainder (no division).
+        (sum as usize) & (n - 1)
     } else {
-        (c.x as i64 + c.y as i64 + c.z as i64).rem_euclid(n as i64) as usize
+        sum.rem_euclid(n as i64) as usize
     }
 }
 
@@ -398,8 +406,10 @@ fn chunk_in_bounds(bounds: &Option<(ChunkKey, ChunkKey)>, c: ChunkKey) -> bool {
     }
 }
 
-/// Integrates `rays` into the chunks of shard `t` of `n`: walks every ray, applies the updates
-/// of voxels whose chunk this shard owns. Returns the ray statistics and the updates applied.
+/// Integrates `rays` into the chunks of shard `t` of `n`: follows every ray, walks voxel by
+/// voxel the chunks this shard owns and applies their updates, and jumps over the cells of the
+/// other shards (exactly: the walk afterwards is the one stepping through them would give).
+/// Returns the ray statistics and the updates applied.
 fn integrate_shard(
     params: &Params,
     layers: crate::LayerConfig,
@@ -425,6 +435,7 @@ fn integrate_shard(
         idx: usize::MAX,
     };
     let mut updates = 0u64;
+    let mut run = ChunkRun::new();
     for i in 0..rays.len() {
         let plan = plan_ray(params, rays, i, &mut stats);
         let ray = &rays[i];
@@ -434,12 +445,21 @@ fn integrate_shard(
                     RayPlan::Truncated(e) => e,
                     _ => ray.end,
                 };
-                walk_segment(&ray.origin, &end, params.inv_res, |k| {
-                    if let Some(chunk) = loc.locate(k) {
-                        updates += 1;
-                        apply_miss(params, chunk, k.index_in_chunk(), k, ray);
+                let mut walk = SegmentWalk::new(&ray.origin, &end, params.inv_res);
+                while let Some(ck) = walk.chunk() {
+                    if n > 1 && shard_of(ck, n) != t {
+                        walk.skip_cell::<{ CHUNK_BITS + SHARD_CELL_BITS }>();
+                        continue;
                     }
-                });
+                    match loc.chunk_mut(ck).and_then(MissLayers::of) {
+                        Some(mut layers) => {
+                            walk.run_chunk(&mut run);
+                            updates += run.indices().len() as u64;
+                            layers.misses(params, run.indices(), ck, ray);
+                        }
+                        None => walk.skip_chunk(),
+                    }
+                }
                 let k = VoxelKey::from_point(&end, params.res);
                 if let Some(chunk) = loc.locate(k) {
                     updates += 1;
@@ -478,26 +498,33 @@ struct Locator<'a> {
 }
 
 impl Locator<'_> {
-    /// The chunk holding `k`, or `None` outside the local-map bounds.
+    /// The chunk holding `k`, or `None` outside the local-map bounds or this shard.
     #[inline(always)]
     fn locate(&mut self, k: VoxelKey) -> Option<&mut Chunk> {
-        let ck = k.chunk();
+        self.chunk_mut(k.chunk())
+    }
+
+    /// The chunk `ck` (allocated on first use), or `None` outside the local-map bounds or
+    /// this shard.
+    #[inline(always)]
+    fn chunk_mut(&mut self, ck: ChunkKey) -> Option<&mut Chunk> {
         if self.cur != Some(ck) {
             self.cur = Some(ck);
-            self.idx =
-                if shard_of(ck, self.shards) == self.shard && chunk_in_bounds(&self.bounds, ck) {
-                    match self.index.get(&ck) {
-                        Some(&i) => i,
-                        None => {
-                            self.chunks.push(Chunk::new(&self.layers));
-                            self.keys.push(ck);
-                            self.index.insert(ck, self.chunks.len() - 1);
-                            self.chunks.len() - 1
-                        }
+            self.idx = if (self.shards == 1 || shard_of(ck, self.shards) == self.shard)
+                && chunk_in_bounds(&self.bounds, ck)
+            {
+                match self.index.get(&ck) {
+                    Some(&i) => i,
+                    None => {
+                        self.chunks.push(Chunk::new(&self.layers));
+                        self.keys.push(ck);
+                        self.index.insert(ck, self.chunks.len() - 1);
+                        self.chunks.len() - 1
                     }
-                } else {
-                    usize::MAX
-                };
+                }
+            } else {
+                usize::MAX
+            };
         }
         self.chunks.get_mut(self.idx)
     }
@@ -809,27 +836,101 @@ fn clamp_add(occ: f32, delta: f32, p: &Params) -> f32 {
     (base + delta).clamp(p.min_l, p.max_l)
 }
 
+/// The layers a miss updates, of one chunk, as fixed-size arrays (no per-voxel bounds checks).
+struct MissLayers<'a> {
+    occupancy: &'a mut [f32; CHUNK_VOXELS],
+    hit_miss: Option<&'a mut [[u32; 2]; CHUNK_VOXELS]>,
+    /// Mean and covariance, once a sample landed in the chunk (NDT on).
+    gaussian: Option<(&'a [MeanEntry; CHUNK_VOXELS], &'a [[f32; 6]; CHUNK_VOXELS])>,
+}
+
+impl<'a> MissLayers<'a> {
+    /// The miss layers of `chunk` (`None` only for a chunk whose occupancy layer is not a
+    /// full chunk, which [`Chunk::new`] and loading never produce).
+    #[inline(always)]
+    fn of(chunk: &'a mut Chunk) -> Option<Self> {
+        let gaussian = match (
+            <&[MeanEntry; CHUNK_VOXELS]>::try_from(chunk.mean.as_slice()),
+            <&[[f32; 6]; CHUNK_VOXELS]>::try_from(chunk.cov_sqrt.as_slice()),
+        ) {
+            (Ok(m), Ok(c)) => Some((m, c)),
+            _ => None,
+        };
+        Some(Self {
+            occupancy: chunk.occupancy.as_mut_slice().try_into().ok()?,
+            hit_miss: chunk.hit_miss.as_mut_slice().try_into().ok(),
+            gaussian,
+        })
+    }
+
+    /// A ray passed through the voxels `indices` of chunk `ck`, in this order: the same
+    /// updates as [`miss`](Self::miss) on each, with the layer checks out of the loop.
+    #[inline(always)]
+    fn misses(&mut self, p: &Params, indices: &[u16], ck: ChunkKey, ray: &Ray) {
+        let occupancy = &mut *self.occupancy;
+        match (&mut self.hit_miss, self.gaussian) {
+            (None, None) => {
+                for &i in indices {
+                    let occ = &mut occupancy[i as usize & (CHUNK_VOXELS - 1)];
+                    *occ = clamp_add(*occ, p.miss, p);
+                }
+            }
+            (Some(hm), None) => {
+                for &i in indices {
+                    let i = i as usize & (CHUNK_VOXELS - 1);
+                    occupancy[i] = clamp_add(occupancy[i], p.miss, p);
+                    hm[i][1] = hm[i][1].saturating_add(1);
+                }
+            }
+            _ => {
+                for &i in indices {
+                    self.miss(p, i as usize, ck, ray);
+                }
+            }
+        }
+    }
+
+    /// A ray passed through voxel `i` of chunk `ck`.
+    #[inline(always)]
+    fn miss(&mut self, p: &Params, i: usize, ck: ChunkKey, ray: &Ray) {
+        let i = i & (CHUNK_VOXELS - 1);
+        let occ = &mut self.occupancy[i];
+        match self.gaussian {
+            Some((mean, cov)) if p.ndt && mean[i].count as u32 >= p.threshold => {
+                let corner = ck.voxel(i).min_corner(p.res);
+                let mu = decode_mean(&mean[i], corner, p.res).coords;
+                let s = cov[i].map(f64::from);
+                let (pn, pz) = ndt::miss_likelihoods(
+                    &mu,
+                    &s,
+                    &ray.origin.coords,
+                    &ray.end.coords,
+                    p.inv_sigma2,
+                );
+                let q = pn * (1.0 - pz);
+                let delta = logit(0.5 - p.eta * q) as f32;
+                *occ = clamp_add(*occ, delta, p);
+                if let Some(hm) = &mut self.hit_miss
+                    && q < p.eta
+                {
+                    hm[i][1] = hm[i][1].saturating_add(1);
+                }
+            }
+            _ => {
+                *occ = clamp_add(*occ, p.miss, p);
+                if let Some(hm) = &mut self.hit_miss {
+                    hm[i][1] = hm[i][1].saturating_add(1);
+                }
+            }
+        }
+    }
+}
+
 /// A ray passed through voxel `i` of `chunk`.
 #[inline(always)]
 fn apply_miss(p: &Params, chunk: &mut Chunk, i: usize, key: VoxelKey, ray: &Ray) {
-    let n = chunk.mean.get(i).map_or(0, |m| m.count as u32);
-    if p.ndt && n >= p.threshold {
-        let corner = key.min_corner(p.res);
-        let mean = decode_mean(&chunk.mean[i], corner, p.res).coords;
-        let s = chunk.cov_sqrt[i].map(f64::from);
-        let (pn, pz) =
-            ndt::miss_likelihoods(&mean, &s, &ray.origin.coords, &ray.end.coords, p.inv_sigma2);
-        let q = pn * (1.0 - pz);
-        let delta = logit(0.5 - p.eta * q) as f32;
-        chunk.occupancy[i] = clamp_add(chunk.occupancy[i], delta, p);
-        if p.tm && q < p.eta {
-            chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
-        }
-    } else {
-        chunk.occupancy[i] = clamp_add(chunk.occupancy[i], p.miss, p);
-        if p.tm {
-            chunk.hit_miss[i][1] = chunk.hit_miss[i][1].saturating_add(1);
-        }
+    if let Some(mut layers) = MissLayers::of(chunk) {
+        layers.miss(p, i, key.chunk(), ray);
     }
 }
 

@@ -243,26 +243,38 @@ fn sweeps() -> Vec<Vec<Ray>> {
         .collect()
 }
 
-/// The map is identical bit for bit for 1 and 2 threads.
+/// The map is identical bit for bit for 1 and 2 threads (and 3 and 4: a thread count that is
+/// not a power of two shards differently), unbounded and as a local map whose bounds cut rays.
 #[test]
 fn deterministic_across_threads() {
     let sweeps = sweeps();
-    let build = |threads| {
+    let build = |threads, local: Option<[f64; 3]>| {
         let mut m = VoxelMap::new(VoxMapConfig {
             threads,
+            local_half_extents: local,
             ..unbounded(LayerConfig::all())
         })
         .unwrap();
+        m.set_center(&Point3::new(0.0, 0.0, 0.8));
         let stats: Vec<_> = sweeps.iter().map(|s| m.integrate(s)).collect();
         (m.voxels(), stats)
     };
-    let (a, sa) = build(1);
-    let (b, sb) = build(2);
-    assert_eq!(sa, sb);
-    assert_eq!(a.len(), b.len());
-    for ((ka, va), (kb, vb)) in a.iter().zip(&b) {
-        assert_eq!(ka, kb);
-        assert_eq!(bincode_bits(va), bincode_bits(vb), "voxel {ka} differs");
+    let (a, sa) = build(1, None);
+    let (la, lsa) = build(1, Some([4.0, 3.0, 1.0]));
+    assert!(la.len() < a.len() / 2, "the local bounds cut rays");
+    assert_eq!(build(2, Some([4.0, 3.0, 1.0])), (la, lsa));
+    for threads in [2, 3, 4] {
+        let (b, sb) = build(threads, None);
+        assert_eq!(sa, sb, "{threads} threads");
+        assert_eq!(a.len(), b.len(), "{threads} threads");
+        for ((ka, va), (kb, vb)) in a.iter().zip(&b) {
+            assert_eq!(ka, kb);
+            assert_eq!(
+                bincode_bits(va),
+                bincode_bits(vb),
+                "voxel {ka} differs with {threads} threads"
+            );
+        }
     }
     assert!(sa[0].secondary > 0, "the fixture has secondary returns");
 }
