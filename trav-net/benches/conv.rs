@@ -6,8 +6,8 @@ use std::sync::Arc;
 use criterion::{Criterion, criterion_group, criterion_main};
 use trav_net::burn::tensor::{Tensor, TensorData};
 use trav_net::{
-    CoordSet, DeviceKernelMap, Par, fast_conv_backward, fast_conv_forward, plane_coords,
-    submanifold_conv,
+    CoordSet, DeviceKernelMap, Par, fast_conv_backward, fast_conv_forward, fast_submanifold_conv,
+    plane_coords, submanifold_conv,
 };
 
 fn bench(c: &mut Criterion) {
@@ -32,6 +32,22 @@ fn bench(c: &mut Criterion) {
             let wa = Tensor::<3>::from_data(TensorData::new(w.clone(), [27, cin, cout]), &ad)
                 .require_grad();
             let grads = submanifold_conv(xa.clone(), wa.clone(), &dmap)
+                .sum()
+                .backward();
+            (
+                xa.grad(&grads).map(|t| t.into_data()),
+                wa.grad(&grads).map(|t| t.into_data()),
+            )
+        })
+    });
+    // The fast path through burn: tensors in, custom autodiff op, gradients out.
+    g.bench_function("fast_burn_op", |b| {
+        b.iter(|| {
+            let xa =
+                Tensor::<2>::from_data(TensorData::new(x.clone(), [n, cin]), &ad).require_grad();
+            let wa = Tensor::<3>::from_data(TensorData::new(w.clone(), [27, cin, cout]), &ad)
+                .require_grad();
+            let grads = fast_submanifold_conv(xa.clone(), wa.clone(), &dmap)
                 .sum()
                 .backward();
             (

@@ -5,7 +5,12 @@
 //! registers a backward step (a [`Backward`] implementation) that calls
 //! [`fast_conv_backward`] with the same cached [`KernelMap`]. Any other backend or dtype falls
 //! back to the generic path, so callers can use it unconditionally.
+//!
+//! Both passes run on the current rayon pool (sequential GEMMs when it has one thread).
+//! Contiguous f32 tensors are read in place (no copy): the backward state holds the `flex`
+//! tensors themselves (reference-counted), and results are wrapped without copying.
 
+use std::borrow::Cow;
 use std::sync::Arc;
 
 use burn::tensor::{DType, Tensor, TensorData, read_sync};
@@ -15,7 +20,7 @@ use burn_autodiff::grads::Gradients;
 use burn_autodiff::ops::{Backward, Ops, OpsKind};
 use burn_backend::ops::FloatTensorOps;
 use burn_dispatch::{BackendTensor, DispatchTensor, DispatchTensorKind};
-use burn_flex::{Flex, FlexDevice};
+use burn_flex::{Flex, FlexDevice, FlexTensor};
 use faer::Par;
 
 use crate::fast::{fast_conv_backward, fast_conv_forward};
@@ -24,12 +29,26 @@ use crate::sparse::KernelMap;
 
 type FlexFloat = <Flex as burn_backend::BackendTypes>::FloatTensorPrimitive;
 
-fn read_f32(t: &FlexFloat) -> Option<Vec<f32>> {
-    let data = read_sync(<Flex as FloatTensorOps<Flex>>::float_into_data(t.clone())).ok()?;
-    if data.dtype() != DType::F32 {
+/// Faer parallelism following the current rayon pool (as `flex`'s own kernels do): parallel
+/// blocks when the pool has more than one thread.
+fn pool_par() -> Par {
+    if rayon::current_num_threads() > 1 {
+        Par::rayon(0)
+    } else {
+        Par::Seq
+    }
+}
+
+/// The f32 values of a `flex` tensor: borrowed when contiguous, else copied out.
+fn read_f32(t: &FlexTensor) -> Option<Cow<'_, [f32]>> {
+    if t.dtype() != DType::F32 {
         return None;
     }
-    data.try_to_vec::<f32>().ok()
+    if let Some(v) = t.as_slice::<f32>() {
+        return Some(Cow::Borrowed(v));
+    }
+    let data = read_sync(<Flex as FloatTensorOps<Flex>>::float_into_data(t.clone())).ok()?;
+    data.try_into_vec::<f32>().ok().map(Cow::Owned)
 }
 
 fn flex_tensor(values: Vec<f32>, shape: [usize; 2], device: &FlexDevice) -> FlexFloat {
@@ -46,8 +65,8 @@ struct FastSubmBackward;
 #[derive(Debug, Clone)]
 struct FastSubmState {
     map: Arc<KernelMap>,
-    x: Arc<Vec<f32>>,
-    w: Arc<Vec<f32>>,
+    x: FlexTensor,
+    w: FlexTensor,
     cin: usize,
     cout: usize,
 }
@@ -64,10 +83,10 @@ impl Backward<Flex, 2> for FastSubmBackward {
         let s = ops.state;
         let dy_t = grads.consume::<Flex>(&ops.node);
         let [px, pw] = ops.parents;
-        let Some(dy) = read_f32(&dy_t) else {
+        let (Some(dy), Some(x), Some(w)) = (read_f32(&dy_t), read_f32(&s.x), read_f32(&s.w)) else {
             return;
         };
-        let Ok((dx, dw)) = fast_conv_backward(&s.map, &s.x, &s.w, &dy, s.cin, s.cout, Par::Seq)
+        let Ok((dx, dw)) = fast_conv_backward(&s.map, &x, &w, &dy, s.cin, s.cout, pool_par())
         else {
             return;
         };
@@ -90,13 +109,28 @@ impl Backward<Flex, 2> for FastSubmBackward {
 /// - `x`: `[N, C_in]`, `weight`: `[27, C_in, C_out]`
 /// - output: `[N, C_out]`
 pub fn fast_submanifold_conv(x: Tensor<2>, weight: Tensor<3>, map: &DeviceKernelMap) -> Tensor<2> {
+    try_fast_submanifold_conv(&x, &weight, map).unwrap_or_else(|| submanifold_conv(x, weight, map))
+}
+
+/// The fast CPU path of [`fast_submanifold_conv`] alone: `None` when it does not apply (not
+/// f32, not `flex`, an autodiff tensor mixed with a plain one, or shapes that do not fit the
+/// map), so a caller can tell which path ran.
+///
+/// # Shapes
+/// - `x`: `[N, C_in]`, `weight`: `[K, C_in, C_out]`
+/// - output: `[N_out, C_out]`
+pub fn try_fast_submanifold_conv(
+    x: &Tensor<2>,
+    weight: &Tensor<3>,
+    map: &DeviceKernelMap,
+) -> Option<Tensor<2>> {
     if x.dtype() != DType::F32 || weight.dtype() != DType::F32 {
-        return submanifold_conv(x, weight, map);
+        return None;
     }
     let [n, cin] = x.dims();
     let [k, wcin, cout] = weight.dims();
     if n != map.map.n_in || k != map.map.kernel_volume() || wcin != cin {
-        return submanifold_conv(x, weight, map);
+        return None;
     }
     let DispatchTensor {
         kind: xk,
@@ -107,19 +141,22 @@ pub fn fast_submanifold_conv(x: Tensor<2>, weight: Tensor<3>, map: &DeviceKernel
         autodiff: wctx,
     } = weight.clone().into_dispatch();
     let ctx = xctx.merge(wctx);
-    match (xk, wk) {
-        (
-            DispatchTensorKind::Flex(BackendTensor::Autodiff(xa)),
-            DispatchTensorKind::Flex(BackendTensor::Autodiff(wa)),
-        ) => {
-            let device = FlexDevice;
-            let (Some(xv), Some(wv)) = (read_f32(xa.primitive()), read_f32(wa.primitive())) else {
-                return submanifold_conv(x, weight, map);
+    let shape = [map.map.n_out, cout];
+    let kind = match (xk, wk) {
+        // Autodiff tensors are `Autodiff(Flex(BackendTensor::Autodiff(_)))`.
+        (DispatchTensorKind::Autodiff(xi), DispatchTensorKind::Autodiff(wi)) => {
+            let (
+                DispatchTensorKind::Flex(BackendTensor::Autodiff(xa)),
+                DispatchTensorKind::Flex(BackendTensor::Autodiff(wa)),
+            ) = (*xi, *wi)
+            else {
+                return None;
             };
-            let Ok(y) = fast_conv_forward(&map.map, &xv, &wv, cin, cout, Par::Seq) else {
-                return submanifold_conv(x, weight, map);
+            let y = {
+                let (xv, wv) = (read_f32(xa.primitive())?, read_f32(wa.primitive())?);
+                fast_conv_forward(&map.map, &xv, &wv, cin, cout, pool_par()).ok()?
             };
-            let out = flex_tensor(y, [map.map.n_out, cout], &device);
+            let out = flex_tensor(y, shape, &FlexDevice);
             let ad = match FastSubmBackward
                 .prepare::<NoCheckpointing>([xa.node(), wa.node()])
                 .compute_bound()
@@ -128,8 +165,8 @@ pub fn fast_submanifold_conv(x: Tensor<2>, weight: Tensor<3>, map: &DeviceKernel
                 OpsKind::Tracked(prep) => prep.finish(
                     FastSubmState {
                         map: map.map.clone(),
-                        x: Arc::new(xv),
-                        w: Arc::new(wv),
+                        x: xa.primitive().clone(),
+                        w: wa.primitive().clone(),
                         cin,
                         cout,
                     },
@@ -137,31 +174,22 @@ pub fn fast_submanifold_conv(x: Tensor<2>, weight: Tensor<3>, map: &DeviceKernel
                 ),
                 OpsKind::UnTracked(prep) => prep.finish(out),
             };
-            Tensor::from_dispatch(DispatchTensor {
-                kind: DispatchTensorKind::Flex(BackendTensor::Autodiff(ad)),
-                autodiff: ctx,
-            })
+            DispatchTensorKind::Autodiff(Box::new(DispatchTensorKind::Flex(
+                BackendTensor::Autodiff(ad),
+            )))
         }
         (
             DispatchTensorKind::Flex(BackendTensor::Float(xp)),
             DispatchTensorKind::Flex(BackendTensor::Float(wp)),
         ) => {
-            let device = FlexDevice;
-            let (Some(xv), Some(wv)) = (read_f32(&xp), read_f32(&wp)) else {
-                return submanifold_conv(x, weight, map);
-            };
-            let Ok(y) = fast_conv_forward(&map.map, &xv, &wv, cin, cout, Par::Seq) else {
-                return submanifold_conv(x, weight, map);
-            };
-            Tensor::from_dispatch(DispatchTensor {
-                kind: DispatchTensorKind::Flex(BackendTensor::Float(flex_tensor(
-                    y,
-                    [map.map.n_out, cout],
-                    &device,
-                ))),
-                autodiff: ctx,
-            })
+            let (xv, wv) = (read_f32(&xp)?, read_f32(&wp)?);
+            let y = fast_conv_forward(&map.map, &xv, &wv, cin, cout, pool_par()).ok()?;
+            DispatchTensorKind::Flex(BackendTensor::Float(flex_tensor(y, shape, &FlexDevice)))
         }
-        _ => submanifold_conv(x, weight, map),
-    }
+        _ => return None,
+    };
+    Some(Tensor::from_dispatch(DispatchTensor {
+        kind,
+        autodiff: ctx,
+    }))
 }

@@ -23,7 +23,7 @@ pub use fast::{
     BENCH_REPS, BenchCase, ConvBenchReport, bench_conv, fast_conv_backward, fast_conv_forward,
 };
 #[cfg(feature = "flex")]
-pub use fast_autodiff::fast_submanifold_conv;
+pub use fast_autodiff::{fast_submanifold_conv, try_fast_submanifold_conv};
 pub use layers::{
     DeviceKernelMap, InverseConv3d, StridedConv3d, SubmConv3d, concat_skip, inverse_conv,
     sparse_batch_norm, strided_conv, submanifold_conv,

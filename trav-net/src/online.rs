@@ -109,6 +109,12 @@ pub struct OnlineConfig {
     pub net: TravNetConfig,
     /// Optimiser, loss and augmentation settings.
     pub train: TrainConfig,
+    /// A randomly initialised model (`bm0-*`) trains at `train.lr` until it has taken this many
+    /// optimiser steps, and only then do its continuing cycles switch to `train.fine_tune_lr`
+    /// (decided per cycle). `0`: every continuing cycle fine-tunes (DESIGN.md §4). Base models
+    /// always fine-tune.
+    #[serde(default)]
+    pub lr_warmup_steps: usize,
 }
 
 impl Default for OnlineConfig {
@@ -121,6 +127,7 @@ impl Default for OnlineConfig {
             ensemble_size: 1,
             net: TravNetConfig::default(),
             train: TrainConfig::default(),
+            lr_warmup_steps: 0,
         }
     }
 }
@@ -151,6 +158,9 @@ pub struct CycleReport {
     pub epochs: usize,
     /// Optimiser steps over all members.
     pub steps: usize,
+    /// Learning rate of the cycle (first member): `lr` for a new or warming-up random model,
+    /// else `fine_tune_lr`.
+    pub lr: f64,
     /// Last epoch's mean loss (first member; `None` when no epoch finished).
     pub train_loss: Option<f64>,
     /// Wall time of the cycle, seconds.
@@ -489,6 +499,7 @@ impl Worker {
             merged_submissions: merged,
             epochs: 0,
             steps: 0,
+            lr: f64::NAN,
             train_loss: None,
             seconds: 0.0,
             timed_out: false,
@@ -497,7 +508,18 @@ impl Worker {
         let result = (|| -> Result<Ensemble> {
             let k = self.config.ensemble_size;
             let restart = self.config.strategy.mode == CycleMode::Restart || trainers.len() != k;
-            let mut lrs = vec![self.config.train.fine_tune_lr; k];
+            let random = self.base.is_none() || self.config.strategy.init == InitSource::Random;
+            let mut lrs: Vec<f64> = trainers
+                .iter()
+                .map(|t| {
+                    if random && t.steps_done() < self.config.lr_warmup_steps {
+                        self.config.train.lr
+                    } else {
+                        self.config.train.fine_tune_lr
+                    }
+                })
+                .collect();
+            lrs.resize(k, self.config.train.fine_tune_lr);
             if restart {
                 trainers.clear();
                 for (m, slot) in lrs.iter_mut().enumerate() {
@@ -518,6 +540,7 @@ impl Worker {
                     Some(deadline),
                 )?;
                 if m == 0 {
+                    report.lr = lrs[m];
                     report.epochs = fit.epoch_losses.len();
                     report.train_loss = fit.epoch_losses.last().copied();
                 }

@@ -88,9 +88,31 @@ pub struct KernelMap {
     pub n_out: usize,
     /// Offset whose pairs are the identity `(i, i)` for every row, when there is one.
     pub identity_offset: Option<usize>,
+    /// Row plan of the fast CPU path, built from `pairs` on its first use (a map edited after
+    /// that is planned afresh on each call when its pair count changed; build a new map
+    /// rather than editing a used one).
+    pub(crate) plan: crate::fast::PlanCache,
 }
 
 impl KernelMap {
+    /// A kernel map from its parts (`pairs[k]` belongs to `offsets[k]`).
+    pub fn new(
+        offsets: Vec<[i32; 3]>,
+        pairs: Vec<OffsetPairs>,
+        n_in: usize,
+        n_out: usize,
+        identity_offset: Option<usize>,
+    ) -> Self {
+        Self {
+            offsets,
+            pairs,
+            n_in,
+            n_out,
+            identity_offset,
+            plan: crate::fast::PlanCache::default(),
+        }
+    }
+
     /// Total number of pairs over all offsets.
     pub fn num_pairs(&self) -> usize {
         self.pairs.iter().map(OffsetPairs::len).sum()
@@ -229,13 +251,13 @@ impl CoordSet {
                 p
             })
             .collect();
-        KernelMap {
+        KernelMap::new(
             offsets,
             pairs,
-            n_in: self.coords.len(),
-            n_out: self.coords.len(),
-            identity_offset: Some(SUBM_CENTER),
-        }
+            self.coords.len(),
+            self.coords.len(),
+            Some(SUBM_CENTER),
+        )
     }
 
     /// The downsampled (stride ×2) coordinate set and the 2×2×2 stride-2 kernel map from this
@@ -278,13 +300,7 @@ impl CoordSet {
             subm_map: OnceLock::new(),
             down: OnceLock::new(),
         };
-        let map = KernelMap {
-            offsets: strided_offsets(),
-            pairs,
-            n_in: self.coords.len(),
-            n_out,
-            identity_offset: None,
-        };
+        let map = KernelMap::new(strided_offsets(), pairs, self.coords.len(), n_out, None);
         (set, map)
     }
 

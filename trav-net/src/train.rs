@@ -151,6 +151,7 @@ pub struct Trainer {
     device: Device,
     rng: ChaCha8Rng,
     epochs_done: usize,
+    steps_done: usize,
     last_loss: f64,
 }
 
@@ -160,6 +161,7 @@ impl std::fmt::Debug for Trainer {
             .field("net_config", &self.net_config)
             .field("config", &self.config)
             .field("epochs_done", &self.epochs_done)
+            .field("steps_done", &self.steps_done)
             .finish_non_exhaustive()
     }
 }
@@ -197,6 +199,7 @@ impl Trainer {
             device,
             rng,
             epochs_done: 0,
+            steps_done: 0,
             last_loss: f64::NAN,
         })
     }
@@ -267,7 +270,13 @@ impl Trainer {
             .unwrap_or(f64::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         self.net = Some(self.optim.step(lr, net, grads));
+        self.steps_done += 1;
         Ok(Some(value))
+    }
+
+    /// Optimiser steps this trainer has taken over its lifetime (every `fit` and `step`).
+    pub fn steps_done(&self) -> usize {
+        self.steps_done
     }
 
     /// Trains up to `max_epochs` epochs with early stopping (patience from the config) or until

@@ -2,7 +2,8 @@ use std::sync::Arc;
 
 use trav_net::burn::tensor::{DType, Tensor, TensorData};
 use trav_net::{
-    CoordSet, DeviceKernelMap, Par, fast_conv_backward, fast_conv_forward, submanifold_conv,
+    CoordSet, DeviceKernelMap, KernelMap, OffsetPairs, Par, fast_conv_backward, fast_conv_forward,
+    submanifold_conv,
 };
 
 use crate::common::*;
@@ -53,6 +54,92 @@ fn fast_path_matches_generic_path_forward_and_backward() {
     assert!(fast_conv_forward(&map, &[1.0], &f(&w), cin, cout, Par::Seq).is_err());
 }
 
+/// The definition, pair by pair, in f64: `(y, dx, dw)`.
+fn brute_force(
+    map: &KernelMap,
+    x: &[f64],
+    w: &[f64],
+    dy: &[f64],
+    cin: usize,
+    cout: usize,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let mut y = vec![0.0; map.n_out * cout];
+    let mut dx = vec![0.0; map.n_in * cin];
+    let mut dw = vec![0.0; w.len()];
+    for (k, p) in map.pairs.iter().enumerate() {
+        for (&i, &o) in p.in_rows.iter().zip(&p.out_rows) {
+            let (i, o) = (i as usize, o as usize);
+            for c in 0..cin {
+                for d in 0..cout {
+                    let wi = (k * cin + c) * cout + d;
+                    y[o * cout + d] += x[i * cin + c] * w[wi];
+                    dx[i * cin + c] += dy[o * cout + d] * w[wi];
+                    dw[wi] += x[i * cin + c] * dy[o * cout + d];
+                }
+            }
+        }
+    }
+    (y, dx, dw)
+}
+
+fn check_against_brute_force(map: &KernelMap, cin: usize, cout: usize, seed: u64) {
+    let x = random_vec(map.n_in * cin, seed);
+    let w = random_vec(map.kernel_volume() * cin * cout, seed + 1);
+    let dy = random_vec(map.n_out * cout, seed + 2);
+    let (y_ref, dx_ref, dw_ref) = brute_force(map, &x, &w, &dy, cin, cout);
+    let f = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
+    for par in [Par::Seq, Par::rayon(2)] {
+        let yf = fast_conv_forward(map, &f(&x), &f(&w), cin, cout, par).unwrap();
+        let (dxf, dwf) = fast_conv_backward(map, &f(&x), &f(&w), &f(&dy), cin, cout, par).unwrap();
+        rel_close(&yf, &y_ref, "y");
+        rel_close(&dxf, &dx_ref, "dx");
+        rel_close(&dwf, &dw_ref, "dw");
+    }
+}
+
+#[test]
+fn fast_path_matches_brute_force_on_large_groups_strided_and_irregular_maps() {
+    // A dense 12³ cube: 1000 interior rows share the full mask, more than one im2col block.
+    let set = Arc::new(CoordSet::new(trav_net::dense_coords(1728)).unwrap());
+    check_against_brute_force(&set.subm_map(), 5, 7, 50);
+    // The stride-2 map (8 offsets, fewer outputs than inputs).
+    let (_, down) = set.downsample();
+    check_against_brute_force(&down, 3, 4, 60);
+    // A map that pairs one output row twice under one offset takes the per-offset path.
+    let pairs = vec![
+        OffsetPairs {
+            in_rows: vec![0, 1, 2],
+            out_rows: vec![1, 1, 0],
+        },
+        OffsetPairs {
+            in_rows: vec![2],
+            out_rows: vec![2],
+        },
+    ];
+    let map = KernelMap::new(vec![[0, 0, 0], [1, 0, 0]], pairs, 3, 3, None);
+    check_against_brute_force(&map, 2, 3, 70);
+    // Rows without any pair (a whole group of them) get zeros.
+    let pairs = vec![OffsetPairs {
+        in_rows: vec![3, 7],
+        out_rows: vec![5, 90],
+    }];
+    let map = KernelMap::new(vec![[0, 0, 0]], pairs, 10, 100, None);
+    check_against_brute_force(&map, 2, 3, 80);
+    // A row out of range is an error, not a panic.
+    let bad = KernelMap::new(
+        vec![[0, 0, 0]],
+        vec![OffsetPairs {
+            in_rows: vec![5],
+            out_rows: vec![0],
+        }],
+        3,
+        3,
+        None,
+    );
+    assert!(fast_conv_forward(&bad, &[0.0; 3], &[0.0; 1], 1, 1, Par::Seq).is_err());
+    assert!(fast_conv_backward(&bad, &[0.0; 3], &[0.0; 1], &[0.0; 3], 1, 1, Par::Seq).is_err());
+}
+
 #[test]
 fn bench_conv_reports_every_field() {
     let r = trav_net::bench_conv(trav_net::BenchCase::Dense, 300, 4, 8, 1).unwrap();
@@ -80,7 +167,7 @@ fn bench_conv_reports_every_field() {
 #[cfg(feature = "flex")]
 #[test]
 fn fast_autodiff_op_matches_generic_gradients() {
-    use trav_net::fast_submanifold_conv;
+    use trav_net::{fast_submanifold_conv, try_fast_submanifold_conv};
     let ad = trav_net::burn::tensor::Device::flex().autodiff();
     let set = Arc::new(CoordSet::new(random_coords(8, 0.35, 41)).unwrap());
     let n = set.len();
@@ -93,7 +180,8 @@ fn fast_autodiff_op_matches_generic_gradients() {
         let xt = tensor2(&x, [n, cin], &ad, DType::F32).require_grad();
         let wt = tensor3(&w, [27, cin, cout], &ad, DType::F32).require_grad();
         let y = if fast {
-            fast_submanifold_conv(xt.clone(), wt.clone(), &dmap)
+            // The fast path itself must run (not the generic fallback).
+            try_fast_submanifold_conv(&xt, &wt, &dmap).expect("fast path on flex autodiff")
         } else {
             submanifold_conv(xt.clone(), wt.clone(), &dmap)
         };
@@ -115,10 +203,23 @@ fn fast_autodiff_op_matches_generic_gradients() {
     // Plain (inference) tensors take the fast path too.
     let plain = trav_net::burn::tensor::Device::flex();
     let pmap = DeviceKernelMap::new(set.subm_map(), &plain);
-    let yp = to_vec(fast_submanifold_conv(
+    let (xp, wp) = (
         tensor2(&x, [n, cin], &plain, DType::F32),
         tensor3(&w, [27, cin, cout], &plain, DType::F32),
-        &pmap,
-    ));
+    );
+    let yp = to_vec(try_fast_submanifold_conv(&xp, &wp, &pmap).expect("fast path on flex"));
     rel_close(&f32s(&yp), &yg, "y plain");
+    let yp = to_vec(fast_submanifold_conv(xp, wp, &pmap));
+    rel_close(&f32s(&yp), &yg, "y plain (public entry)");
+    // f64 tensors are not for the fast path; the public entry falls back to the generic one.
+    let (xd, wd) = (
+        tensor2(&x, [n, cin], &plain, DType::F64),
+        tensor3(&w, [27, cin, cout], &plain, DType::F64),
+    );
+    assert!(try_fast_submanifold_conv(&xd, &wd, &pmap).is_none());
+    rel_close(
+        &f32s(&to_vec(fast_submanifold_conv(xd, wd, &pmap))),
+        &yg,
+        "y f64",
+    );
 }

@@ -27,6 +27,7 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
             batch_size: 4,
             ..TrainConfig::default()
         },
+        lr_warmup_steps: 0,
     }
 }
 
@@ -79,6 +80,8 @@ fn learner_runs_cycles_merges_and_publishes_an_ensemble() {
     let r = learner.poll();
     let last = r.last().unwrap();
     assert_eq!((last.samples, last.new_or_changed), (7, 2));
+    // Without a warm-up, a continuing cycle fine-tunes (DESIGN.md §4).
+    assert_eq!(last.lr, TrainConfig::default().fine_tune_lr);
     // Bad input is rejected at submit time.
     let mut bad = submission(9..10, true);
     bad[0].sample.features[0] = f32::NAN;
@@ -104,4 +107,32 @@ fn base_model_is_published_before_the_first_cycle() {
     learner.submit(submission(0..4, false)).unwrap();
     assert!(learner.wait_for_cycles(1, Duration::from_secs(60)));
     assert!(learner.poll()[0].error.is_none());
+}
+
+#[test]
+fn a_random_model_keeps_the_full_rate_until_its_warm_up_steps_are_done() {
+    let device = default_cpu_device();
+    // 6 samples in batches of 4: 2 steps per epoch, at most 3 epochs per cycle.
+    let run = |warmup: usize| -> Vec<f64> {
+        let cfg = OnlineConfig {
+            lr_warmup_steps: warmup,
+            ..config("bm0-ca1", 1)
+        };
+        let learner = OnlineLearner::spawn(cfg, names(), None, &device).unwrap();
+        let mut lrs = Vec::new();
+        for c in 0..3 {
+            learner.submit(submission(0..6, c > 0)).unwrap();
+            assert!(learner.wait_for_cycles(c + 1, Duration::from_secs(60)));
+            lrs.extend(learner.poll().iter().map(|r| r.lr));
+        }
+        learner.shutdown().unwrap();
+        lrs
+    };
+    let (lr, ft) = (1e-2, TrainConfig::default().fine_tune_lr);
+    // A warm-up longer than the run: every cycle at the full rate.
+    assert_eq!(run(1000), vec![lr, lr, lr]);
+    // No warm-up: the first cycle (a new model) at the full rate, then fine-tuning.
+    assert_eq!(run(0), vec![lr, ft, ft]);
+    // One step of warm-up: done within the first cycle, so the second fine-tunes.
+    assert_eq!(run(1), vec![lr, ft, ft]);
 }
