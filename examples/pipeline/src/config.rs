@@ -121,6 +121,13 @@ pub const TRAIN_BUDGET_S: f64 = 35.0;
 /// rise well above it.
 pub const COLLISION_GROUND_CLEARANCE_M: f64 = 0.15;
 
+/// Optimiser steps a randomly initialised model takes at the full learning rate (5e-4) before
+/// its continuing cycles fine-tune at 1e-4 (DESIGN.md §4). Measured on the default run: at 5e-4
+/// throughout, the held-out MCC peaked near 0.6 after about 100 steps and then fell as each
+/// cycle ran 12–20 epochs over the same cubes (train loss 0.25 → 0.11); fine-tuning from
+/// there keeps the model near its peak while the graph grows.
+pub const LR_WARMUP_STEPS: usize = 100;
+
 /// Every parameter of `trav-pipeline run`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -179,6 +186,7 @@ impl Default for RunConfig {
                     ..TrainConfig::default()
                 },
                 cycle_period_s: TRAIN_BUDGET_S,
+                lr_warmup_steps: LR_WARMUP_STEPS,
                 ..OnlineConfig::default()
             },
             net: NetSetup::default(),

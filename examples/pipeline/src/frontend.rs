@@ -59,6 +59,26 @@ pub struct GraphCycle {
     /// The graph's self-supervised labels against ground truth, when the data has it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub label_quality: Option<LabelQuality>,
+    /// Online validation without ground truth ("test, then train"): the newest published
+    /// model scored on the self-supervised labels of this cycle's new nodes, which it has not
+    /// been trained on.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub prequential: Option<Prequential>,
+}
+
+/// A model scored on data it has not seen yet: the new nodes of a graph cycle.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Prequential {
+    /// The training cycle that published the model.
+    pub model_cycle: usize,
+    /// New cubes scored.
+    pub cubes: usize,
+    /// Labelled voxels scored.
+    pub n: u64,
+    /// MCC against the self-supervised labels.
+    pub mcc: f64,
+    /// F1 against the self-supervised labels.
+    pub f1: f64,
 }
 
 /// Self-supervised labels of a graph compared with ground truth (the simulator's, or a
@@ -266,6 +286,7 @@ impl FrontEnd {
             batch_voxels: report.batch_voxels,
             update_s,
             label_quality: None,
+            prequential: None,
         })
     }
 

@@ -36,6 +36,8 @@ pub struct CycleRow {
     pub epochs: usize,
     /// Optimiser steps.
     pub steps: usize,
+    /// Learning rate of the cycle.
+    pub lr: f64,
     /// Last epoch's training loss.
     pub train_loss: f64,
     /// Whether the time budget cut the cycle short.
@@ -360,32 +362,45 @@ pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
     if report
         .graph_cycles
         .iter()
-        .any(|g| g.label_quality.is_some())
+        .any(|g| g.label_quality.is_some() || g.prequential.is_some())
     {
         h.push_str(
-            "<h3>Self-supervised labels against ground truth (voxels with returns)</h3>\
-             <table><tr><th>graph cycle</th><th>t (s)</th><th>nodes</th><th>TR: truth TR</th>\
-             <th>TR: truth NTR</th><th>NTR: truth TR</th><th>NTR: truth NTR</th>\
-             <th>no truth (TR / NTR)</th><th>free space (TR / NTR)</th><th>label MCC</th></tr>",
+            "<h3>Graph cycles: online validation and label quality</h3>\
+             <p>Online MCC: the newest model on the self-supervised labels of the cycle's new \
+             nodes, before training on them. Label columns: the self-supervised labels of the \
+             graph's voxels with returns against the ground truth of the training data.</p>\
+             <table><tr><th>graph cycle</th><th>t (s)</th><th>nodes</th><th>online MCC \
+             (model cycle)</th><th>TR: truth TR</th><th>TR: truth NTR</th><th>NTR: truth TR</th>\
+             <th>NTR: truth NTR</th><th>no truth (TR / NTR)</th><th>free space (TR / NTR)</th>\
+             <th>label MCC</th></tr>",
         );
         for g in &report.graph_cycles {
-            if let Some(q) = &g.label_quality {
-                let _ = write!(
-                    h,
-                    "<tr><td>{}</td><td>{:.0}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td><td>{}</td></tr>",
-                    g.cycle,
-                    g.t_s,
-                    g.nodes,
-                    q.tr_tr,
-                    q.tr_ntr,
-                    q.ntr_tr,
-                    q.ntr_ntr,
-                    q.tr_none,
-                    q.ntr_none,
-                    q.tr_free,
-                    q.ntr_free,
-                    f(q.mcc)
-                );
+            let online = g.prequential.as_ref().map_or_else(
+                || "–".to_string(),
+                |p| format!("{} ({})", f(p.mcc), p.model_cycle),
+            );
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{:.0}</td><td>{}</td><td>{}</td>",
+                g.cycle, g.t_s, g.nodes, online
+            );
+            match &g.label_quality {
+                Some(q) => {
+                    let _ = write!(
+                        h,
+                        "<td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{} / {}</td><td>{} / {}</td><td>{}</td></tr>",
+                        q.tr_tr,
+                        q.tr_ntr,
+                        q.ntr_tr,
+                        q.ntr_ntr,
+                        q.tr_none,
+                        q.ntr_none,
+                        q.tr_free,
+                        q.ntr_free,
+                        f(q.mcc)
+                    );
+                }
+                None => h.push_str("<td colspan=\"7\">no ground truth</td></tr>"),
             }
         }
         h.push_str("</table>");

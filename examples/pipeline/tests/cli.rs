@@ -427,6 +427,11 @@ fn run_end_to_end_beats_a_random_model() {
     let v = read_json(&out.join("report.json"));
     check_report_schema(&v);
     assert_eq!(v["graph_cycles"].as_array().unwrap().len(), 3);
+    // The self-supervised labels against the simulator's ground truth: the robot box labels
+    // the ground it drove over, so TR labels fall on TR truth far more often than on NTR.
+    let q = &v["graph_cycles"][2]["label_quality"];
+    let (tr_tr, tr_ntr) = (q["tr_tr"].as_u64().unwrap(), q["tr_ntr"].as_u64().unwrap());
+    assert!(tr_tr > 10 * tr_ntr.max(1), "label quality {q}");
     let mcc = v["final"]["mcc"].as_f64().unwrap();
     let random = v["random_model"]["mcc"].as_f64().unwrap();
     // Training is time-budgeted and runs beside the simulator, so how many steps each cycle gets

@@ -32,7 +32,7 @@ use crate::data::{
     CUBE_VOXELS, LabelledVoxel, feature_names, from_graph_sample, predict_voxels,
     read_labelled_csv, score, tile,
 };
-use crate::frontend::{FrontEnd, GraphCycle, LabelQuality};
+use crate::frontend::{FrontEnd, GraphCycle, LabelQuality, Prequential};
 use crate::ply::{PlyColumn, PlyType, write_ply};
 use crate::recording::{Recording, read_labels};
 use crate::report::{
@@ -119,6 +119,21 @@ fn graph_test_voxels(
         .collect()
 }
 
+/// A spinner for a long stage without a known length (hidden with `--quiet`).
+fn spinner(quiet: bool, message: &str) -> ProgressBar {
+    if quiet {
+        return ProgressBar::hidden();
+    }
+    let p = ProgressBar::new_spinner();
+    p.set_style(
+        ProgressStyle::with_template("{elapsed_precise} {spinner} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_spinner()),
+    );
+    p.set_message(message.to_string());
+    p.enable_steady_tick(Duration::from_millis(200));
+    p
+}
+
 fn build_test_set(
     a: &RunArgs,
     config: &RunConfig,
@@ -146,7 +161,9 @@ fn build_test_set(
         let gt = read_labels(&labels_path, res)?;
         let mut src = ReplaySource::new(rec);
         let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+        let bar = spinner(a.quiet, "mapping the held-out set");
         front.run_to_end(&mut src)?;
+        bar.finish_and_clear();
         (
             format!("recording {}", dir.display()),
             graph_test_voxels(&front, |k| gt.get(k).copied()),
@@ -169,7 +186,9 @@ fn build_test_set(
             .ground_truth(res)
             .context("test scene ground truth")?;
         let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+        let bar = spinner(a.quiet, "mapping the held-out set");
         front.run_to_end(&mut src)?;
+        bar.finish_and_clear();
         let name = format!(
             "synthetic {} seed {seed}, {:.0} x {:.0} m, {} min",
             sim_cfg.scene.preset.name(),
@@ -260,12 +279,6 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         bail!("--strategy {strategy}: needs --base-model DIR");
     }
     config.online.strategy = strategy;
-    if strategy.init == InitSource::Random {
-        // The fine-tune rate (DESIGN.md §4: 1e-4) is for adapting a base model; a randomly
-        // initialised model that continues across cycles is still learning from scratch.
-        config.online.train.fine_tune_lr =
-            config.online.train.fine_tune_lr.max(config.online.train.lr);
-    }
     let set = FeatureSet::parse(&config.features)
         .with_context(|| format!("features `{}`", config.features))?;
     let names = feature_names(&set);
@@ -378,6 +391,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                         confusion: s.confusion,
                         epochs: r.epochs,
                         steps: r.steps,
+                        lr: r.lr,
                         train_loss: r.train_loss.unwrap_or(f64::NAN),
                         timed_out: r.timed_out,
                         merged: r.merged_submissions,
@@ -422,6 +436,8 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let mut failed_rows: Vec<CycleRow> = Vec::new();
     let mut samples_s = 0.0;
     let mut save_s = 0.0;
+    // The training cycle whose model the learner published last (for online validation).
+    let published = std::cell::Cell::new(None::<usize>);
     let mut on_reports = |reports: Vec<CycleReport>,
                           consumed: &mut usize,
                           submissions: &[Submission]|
@@ -432,6 +448,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             let (t_s, nodes) = last.map_or((0.0, 0), |s| (s.t_s, s.nodes));
             match (&r.error, learner.latest()) {
                 (None, Some(model)) => {
+                    published.set(Some(r.cycle));
                     job_tx
                         .send(EvalJob {
                             report: r,
@@ -459,6 +476,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                         confusion: ConfusionMatrix::default(),
                         epochs: r.epochs,
                         steps: r.steps,
+                        lr: r.lr,
                         train_loss: r.train_loss.unwrap_or(f64::NAN),
                         timed_out: r.timed_out,
                         merged: r.merged_submissions,
@@ -479,19 +497,39 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         let t = Instant::now();
         let training = front.graph.samples(&set);
         let n = training.samples.len();
+        let mut new_nodes = Vec::new();
         let batch: Vec<OnlineSample> = training
             .samples
             .into_iter()
             .map(|s| {
                 let changed = submitted_cycle.get(&s.node_id) != Some(&s.updated_cycle);
+                let new = !submitted_cycle.contains_key(&s.node_id);
                 submitted_cycle.insert(s.node_id, s.updated_cycle);
+                let id = u64::from(s.node_id);
+                let sample = from_graph_sample(s, set.len());
+                if new {
+                    new_nodes.push(sample.clone());
+                }
                 OnlineSample {
-                    id: u64::from(s.node_id),
-                    sample: from_graph_sample(s, set.len()),
+                    id,
+                    sample,
                     changed,
                 }
             })
             .collect();
+        // Test, then train: the newest model on the new nodes' self-supervised labels.
+        if let (Some(model), Some(model_cycle)) = (learner.latest(), published.get())
+            && !new_nodes.is_empty()
+        {
+            let s = score(&model, &new_nodes, config.threshold)?;
+            gc.prequential = Some(Prequential {
+                model_cycle,
+                cubes: new_nodes.len(),
+                n: s.n,
+                mcc: s.mcc,
+                f1: s.f1,
+            });
+        }
         if !batch.is_empty() {
             learner.submit(batch)?;
             submissions.push(Submission {
@@ -560,7 +598,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     // Let the learner take in the last submissions (it runs once it holds enough samples).
     let distinct = submitted_cycle.len();
     if distinct >= config.online.min_samples.max(1) && consumed < submissions.len() {
-        say("waiting for the last training cycle");
+        let bar = spinner(quiet, "waiting for the last training cycle");
         let limit = Instant::now()
             + Duration::from_secs_f64(
                 3.0 * config.online.cycle_period_s * config.online.ensemble_size as f64 + 120.0,
@@ -569,6 +607,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             std::thread::sleep(Duration::from_millis(20));
             on_reports(learner.poll(), &mut consumed, &submissions)?;
         }
+        bar.finish_and_clear();
     }
     let latest = learner.latest();
     learner.shutdown()?;
