@@ -15,6 +15,7 @@ use trav_net::{CycleMode, InitSource, OnlineConfig, Strategy, TrainConfig};
 use voxmap::VoxMapConfig;
 
 use crate::frontend::FrontEndConfig;
+use crate::nav::NavConfig;
 
 /// A scene preset on the command line.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum, Serialize, Deserialize)]
@@ -156,6 +157,8 @@ pub struct RunConfig {
     pub threshold: f32,
     /// Voxels around the final robot pose predicted into `te_cloud.ply` (half extent, metres).
     pub te_cloud_half_extent_m: f64,
+    /// Point-to-point navigation after training, learned vs geometric costmap (simulator runs).
+    pub nav: NavConfig,
 }
 
 impl Default for RunConfig {
@@ -194,6 +197,7 @@ impl Default for RunConfig {
             features: "ohm".into(),
             threshold: 0.5,
             te_cloud_half_extent_m: 10.0,
+            nav: NavConfig::default(),
         }
     }
 }

@@ -7,6 +7,7 @@ mod cmd;
 mod config;
 mod data;
 mod frontend;
+mod nav;
 mod ply;
 mod recording;
 mod report;

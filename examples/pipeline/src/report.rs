@@ -101,6 +101,10 @@ pub struct Report {
     pub timing: serde_json::Value,
     /// Output files and sizes.
     pub outputs: serde_json::Value,
+    /// Point-to-point navigation with the learned and the geometric costmap (`None` when
+    /// `[nav]` is off).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub navigation: Option<crate::nav::Navigation>,
 }
 
 impl Report {
@@ -404,6 +408,9 @@ pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
             }
         }
         h.push_str("</table>");
+    }
+    if let Some(n) = &report.navigation {
+        h.push_str(&n.html());
     }
     h.push_str("<h3>Timing (s)</h3><table>");
     if let Some(o) = report.timing.as_object() {

@@ -725,3 +725,63 @@ fn an_interrupted_run_resumes_from_its_graph_and_checkpoint() {
     assert!(cycles[0]["t_s"].as_f64().unwrap() > last["t_s"].as_f64().unwrap());
     assert!(cycles[0]["nodes"].as_u64().unwrap() >= last["nodes"].as_u64().unwrap());
 }
+
+/// After training, `run` drives the robot to the same goals with the learned and with the
+/// geometric (rigid-world) costmap and reports each goal (`navigation` in report.json).
+#[test]
+fn run_navigates_with_the_learned_and_the_geometric_costmap() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("nav.toml");
+    std::fs::write(
+        &cfg,
+        format!(
+            "{TINY}[nav]\ngoals = 2\ngoal_distance_m = [3.0, 4.0]\ngoal_edge_margin_m = 1.5\n\
+             goal_timeout_s = 20.0\nlidar_columns = 240\n"
+        ),
+    )
+    .unwrap();
+    let out = dir.path().join("out");
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--scene",
+        "sparse",
+        "--seed",
+        "2",
+        "--minutes",
+        "0.3",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let v = read_json(&out.join("report.json"));
+    let nav = &v["navigation"];
+    let goals = nav["goals"].as_array().unwrap();
+    assert_eq!(goals.len(), 2, "{nav}");
+    // The closed loop: the last goal is the start.
+    assert_eq!(goals[1], nav["start"]);
+    let sources = nav["sources"].as_array().unwrap();
+    let names: Vec<&str> = sources
+        .iter()
+        .map(|s| s["source"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["learned", "geometric"]);
+    for s in sources {
+        let rows = s["goals"].as_array().unwrap();
+        assert_eq!(rows.len(), 2);
+        for (row, goal) in rows.iter().zip(goals) {
+            assert_eq!(&row["target"], goal);
+            let success = row["success"].as_bool().unwrap();
+            assert_eq!(success, row["failure"].is_null(), "{row}");
+            assert!(row["time_s"].as_f64().unwrap() <= 20.0 + 0.2, "{row}");
+            assert!(row["distance_m"].as_f64().unwrap() >= 0.0);
+        }
+        let reached = rows.iter().filter(|r| r["success"] == true).count() as u64;
+        assert_eq!(s["totals"]["reached"].as_u64().unwrap(), reached);
+    }
+    assert!(v["timing"]["navigation_s"].as_f64().unwrap() > 0.0);
+    let html = std::fs::read_to_string(out.join("report.html")).unwrap();
+    assert!(html.contains("Point-to-point navigation"));
+}

@@ -33,6 +33,7 @@ use crate::data::{
     read_labelled_csv, score, tile,
 };
 use crate::frontend::{FrontEnd, GraphCycle, LabelQuality, Prequential};
+use crate::nav::{NavReport, NavSetup, Navigation, navigate};
 use crate::ply::{PlyColumn, PlyType, write_ply};
 use crate::recording::{Recording, read_labels};
 use crate::report::{
@@ -249,6 +250,11 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         bail!("--minutes {}: must be a positive number", a.minutes);
     }
     let mut config = RunConfig::load(a.config.as_deref())?;
+    config.nav.validate().with_context(|| {
+        a.config
+            .as_ref()
+            .map_or_else(|| "[nav]".to_string(), |p| p.display().to_string())
+    })?;
     let resumed = if a.resume {
         let path = a.out.join("graph.og");
         if !path.exists() {
@@ -649,6 +655,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         std::fs::read(&files.png).with_context(|| format!("{}", files.png.display()))?;
     let top = top_view_png(&te, VoxelKey::from_point(&robot, res), 2)?;
     let outputs_s = t_out.elapsed().as_secs_f64();
+    let t_nav = Instant::now();
+    let navigation = navigation(a, &config, &final_model, &set, &say);
+    let navigation_s = t_nav.elapsed().as_secs_f64();
 
     let times = &front.times;
     let wall_s = wall.elapsed().as_secs_f64();
@@ -674,8 +683,10 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         "max_cycle_train_s": rows.iter().map(|r| r.train_s).fold(0.0, f64::max),
         "eval_s": eval_s,
         "outputs_s": outputs_s,
+        "navigation_s": navigation_s,
     });
     let report = Report {
+        navigation,
         source: source_name,
         strategy: strategy.to_string(),
         features: names,
@@ -709,6 +720,57 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         wall_s
     ));
     Ok(())
+}
+
+/// Point-to-point navigation on the training scene with the final model's costmap and the
+/// geometric baseline (`crate::nav`); `None` when `[nav]` is off. Simulator input only: for a
+/// recording, and when the experiment cannot run (e.g. no free goal on a small scene), the
+/// report says it was skipped and why.
+fn navigation(
+    a: &RunArgs,
+    config: &RunConfig,
+    model: &Ensemble,
+    set: &FeatureSet,
+    say: &dyn Fn(&str),
+) -> Option<Navigation> {
+    let nav = &config.nav;
+    if !nav.enabled || nav.goals == 0 {
+        return None;
+    }
+    if let Some(dir) = &a.recording {
+        return Some(Navigation::Skipped {
+            skipped: format!(
+                "the input is a recording ({}): there is no simulator to drive",
+                dir.display()
+            ),
+        });
+    }
+    let experiment = || -> Result<NavReport> {
+        let sim = config.training_sim(a.scene, a.seed, a.minutes);
+        let scene = Arc::new(forest_sim::Scene::generate(&sim.scene).context("navigation scene")?);
+        let setup = NavSetup {
+            sim,
+            scene,
+            map: config.map.clone(),
+            costmap: config.costmap.clone(),
+        };
+        navigate(
+            &setup,
+            Some((model, set)),
+            nav,
+            nav.seed.wrapping_add(a.seed),
+            say,
+        )
+    };
+    Some(match experiment() {
+        Ok(r) => Navigation::Done(Box::new(r)),
+        Err(e) => {
+            say(&format!("warning: navigation skipped: {e:#}"));
+            Navigation::Skipped {
+                skipped: format!("{e:#}"),
+            }
+        }
+    })
 }
 
 /// p(TR) of the local map's voxels with returns around the robot (half extent `h` metres).
