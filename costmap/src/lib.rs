@@ -23,6 +23,6 @@ pub use export::{
     FILE_STEM,
 };
 pub use input::{TePoint, TeVoxel, parse_te_cloud_csv, read_te_cloud_csv, voxels_from_points};
-pub use planner::{GridPath, Plan, PlannerConfig, plan_on_grid};
+pub use planner::{GridPath, NEIGHBOURS, Plan, PlannerConfig, plan_on_grid};
 pub use voxmap;
 pub use voxmap::na;

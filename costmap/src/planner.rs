@@ -77,7 +77,9 @@ impl PartialOrd for Open {
     }
 }
 
-const NEIGHBOURS: [(i64, i64); 8] = [
+/// The 8-connected neighbourhood of a grid cell as `(dcol, drow)` steps, the order the planner
+/// expands them in.
+pub const NEIGHBOURS: [(i64, i64); 8] = [
     (1, 0),
     (-1, 0),
     (0, 1),

@@ -67,8 +67,7 @@ use costmap::{
     PlannerConfig, TeVoxel, plan_on_grid,
 };
 use forest_sim::{
-    CollisionState, DriftConfig, Driver, PathStatus, Scene, SimConfig, Simulator, Sweep,
-    VelocityCommand,
+    CollisionState, DriftConfig, Driver, PathStatus, Scene, SimConfig, Simulator, VelocityCommand,
 };
 use nalgebra::{Isometry3, Point3, Vector3};
 use ograph::VoxelFilter;
@@ -76,7 +75,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use trav_net::Ensemble;
-use voxmap::{FeatureSet, Ray, VoxMapConfig, Voxel, VoxelKey, VoxelMap};
+use voxmap::{FeatureSet, VoxMapConfig, Voxel, VoxelKey, VoxelMap};
 
 use crate::data::{CUBE_VOXELS, predict_voxels};
 
@@ -637,20 +636,6 @@ fn goal_is_free(scene: &Scene, config: &NavConfig, robot_height: f64, g: [f64; 2
         .is_empty()
 }
 
-/// The rays of a sweep (world frame), as the local map integrates them.
-fn sweep_rays(sweep: &Sweep) -> Vec<Ray> {
-    sweep
-        .points
-        .iter()
-        .map(|p| Ray {
-            origin: p.origin,
-            end: p.position,
-            intensity: p.intensity,
-            return_number: p.return_number,
-        })
-        .collect()
-}
-
 /// The rigid-world p(TR) of voxels (see the module docs): 0 for every voxel of an obstacle
 /// column, 1 elsewhere.
 pub fn geometric_probs(
@@ -784,7 +769,7 @@ impl<'a> Robot<'a> {
         let step = self.sim.step();
         let robot = Point3::from(step.pose.estimated.translation.vector);
         self.map.set_center(&robot);
-        self.map.integrate(&sweep_rays(&step.sweep));
+        self.map.integrate(&crate::source::sweep_rays(&step.sweep));
         let collided = step.pose.collision == CollisionState::Collision;
         if collided && self.config.bump_memory {
             let p = step.pose.estimated * Point3::from(self.bumper);
@@ -1063,16 +1048,7 @@ fn reachable(grid: &[f32], cols: usize, rows: usize, start: (usize, usize)) -> V
     queue.push_back(start);
     while let Some((c, r)) = queue.pop_front() {
         let (c, r) = (c as i64, r as i64);
-        for (dc, dr) in [
-            (1, 0),
-            (-1, 0),
-            (0, 1),
-            (0, -1),
-            (1, 1),
-            (1, -1),
-            (-1, 1),
-            (-1, -1),
-        ] {
+        for (dc, dr) in costmap::NEIGHBOURS {
             let (nc, nr) = (c + dc, r + dr);
             if !passable(nc, nr) {
                 continue;

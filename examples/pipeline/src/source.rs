@@ -7,7 +7,7 @@
 use std::collections::VecDeque;
 
 use anyhow::{Context, Result};
-use forest_sim::{CollisionState, PoseSample, SimConfig, Simulator};
+use forest_sim::{CollisionState, PoseSample, SimConfig, Simulator, Sweep};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use voxmap::Ray;
 
@@ -41,6 +41,20 @@ impl Event {
             Self::Pose { time, .. } | Self::Sweep { time, .. } => *time,
         }
     }
+}
+
+/// The rays of a simulated sweep (world frame), as the local map integrates them.
+pub fn sweep_rays(sweep: &Sweep) -> Vec<Ray> {
+    sweep
+        .points
+        .iter()
+        .map(|p| Ray {
+            origin: p.origin,
+            end: p.position,
+            intensity: p.intensity,
+            return_number: p.return_number,
+        })
+        .collect()
 }
 
 /// A stream of events.
@@ -128,17 +142,7 @@ impl Source for SimSource {
             .points
             .last()
             .map_or(step.sweep.start_time, |p| p.time);
-        let rays = step
-            .sweep
-            .points
-            .iter()
-            .map(|p| Ray {
-                origin: p.origin,
-                end: p.position,
-                intensity: p.intensity,
-                return_number: p.return_number,
-            })
-            .collect();
+        let rays = sweep_rays(&step.sweep);
         self.pending.push_back(as_recorded(&step.pose));
         Ok(Some(Event::Sweep { time, rays }))
     }
