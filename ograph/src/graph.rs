@@ -300,6 +300,15 @@ impl OGraph {
             .map(|i| &col[i].1)
     }
 
+    /// Every stored voxel by reference, in no particular order (no copy, no sort: for
+    /// statistics over the whole graph; [`voxels`](Self::voxels) gives them sorted).
+    pub fn iter_voxels(&self) -> impl Iterator<Item = (VoxelKey, &GraphVoxel)> + '_ {
+        self.columns.iter().flat_map(|(c, col)| {
+            col.iter()
+                .map(move |(z, v)| (VoxelKey::new(c[0], c[1], *z), v))
+        })
+    }
+
     /// Every stored voxel, sorted by key.
     pub fn voxels(&self) -> Vec<(VoxelKey, GraphVoxel)> {
         let mut cols: Vec<(&[i32; 2], &Column)> = self.columns.iter().collect();

@@ -195,3 +195,16 @@ fn a_sample_filter_keeps_exactly_the_voxels_it_passes() {
         "the fixture has labelled voxels without returns"
     );
 }
+
+#[test]
+fn iterating_the_voxels_visits_exactly_the_sorted_list() {
+    let config = OGraphConfig::default();
+    let (mut log, mut buffer, mut graph) = setup(&config);
+    run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 40.0);
+    let mut visited: Vec<(VoxelKey, ograph::GraphVoxel)> =
+        graph.iter_voxels().map(|(k, v)| (k, *v)).collect();
+    visited.sort_unstable_by_key(|(k, _)| *k);
+    let listed = graph.voxels();
+    assert!(!listed.is_empty());
+    assert_eq!(visited, listed);
+}

@@ -110,7 +110,7 @@ impl LabelQuality {
     /// per voxel key), and counts the labelled ones without returns.
     pub fn of(graph: &OGraph, truth: &HashMap<VoxelKey, u8>) -> Self {
         let mut q = Self::default();
-        for (key, v) in graph.voxels() {
+        for (key, v) in graph.iter_voxels() {
             if !VoxelFilter::WithReturns.keeps(&v.voxel) {
                 match v.label {
                     Label::Traversable => q.tr_free += 1,

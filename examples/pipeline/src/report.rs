@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use trav_net::ConfusionMatrix;
+use trav_net::{ConfusionMatrix, CycleReport, Scores};
 use voxmap::VoxelKey;
 
 use crate::frontend::GraphCycle;
@@ -48,6 +48,38 @@ pub struct CycleRow {
     pub wall_s: f64,
     /// An error that made the cycle fail.
     pub error: Option<String>,
+}
+
+impl CycleRow {
+    /// The row of a learner's cycle report: `scores` on the held-out set, or `None` for a
+    /// failed cycle (MCC and F1 NaN, its error kept).
+    pub fn new(
+        r: &CycleReport,
+        t_s: f64,
+        nodes: usize,
+        scores: Option<&Scores>,
+        wall_s: f64,
+    ) -> Self {
+        Self {
+            cycle: r.cycle,
+            t_s,
+            nodes,
+            train_samples: r.samples,
+            train_s: r.seconds,
+            mcc: scores.map_or(f64::NAN, |s| s.mcc),
+            f1: scores.map_or(f64::NAN, |s| s.f1),
+            n: scores.map_or(0, |s| s.n),
+            confusion: scores.map(|s| s.confusion).unwrap_or_default(),
+            epochs: r.epochs,
+            steps: r.steps,
+            lr: r.lr,
+            train_loss: r.train_loss.unwrap_or(f64::NAN),
+            timed_out: r.timed_out,
+            merged: r.merged_submissions,
+            wall_s,
+            error: r.error.clone(),
+        }
+    }
 }
 
 /// MCC, F1 and the number of voxels scored.

@@ -22,8 +22,8 @@ use nalgebra::Point3;
 use ograph::VoxelFilter;
 use serde_json::json;
 use trav_net::{
-    ConfusionMatrix, CycleMode, CycleReport, Ensemble, InitSource, OnlineLearner, OnlineSample,
-    Sample, Strategy, TravModel, default_cpu_device,
+    CycleMode, CycleReport, Ensemble, InitSource, OnlineLearner, OnlineSample, Sample, Strategy,
+    TravModel, default_cpu_device,
 };
 use voxmap::{FeatureSet, VoxelKey};
 
@@ -384,26 +384,13 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                         m.save(&model_dir)?;
                     }
                     eval_s += t.elapsed().as_secs_f64();
-                    let r = job.report;
-                    rows.push(CycleRow {
-                        cycle: r.cycle,
-                        t_s: job.t_s,
-                        nodes: job.nodes,
-                        train_samples: r.samples,
-                        train_s: r.seconds,
-                        mcc: s.mcc,
-                        f1: s.f1,
-                        n: s.n,
-                        confusion: s.confusion,
-                        epochs: r.epochs,
-                        steps: r.steps,
-                        lr: r.lr,
-                        train_loss: r.train_loss.unwrap_or(f64::NAN),
-                        timed_out: r.timed_out,
-                        merged: r.merged_submissions,
-                        wall_s: wall.elapsed().as_secs_f64(),
-                        error: None,
-                    });
+                    rows.push(CycleRow::new(
+                        &job.report,
+                        job.t_s,
+                        job.nodes,
+                        Some(&s),
+                        wall.elapsed().as_secs_f64(),
+                    ));
                 }
                 Ok((rows, eval_s))
             },
@@ -470,25 +457,13 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                         r.cycle,
                         r.error.as_deref().unwrap_or("no model")
                     ));
-                    failed_rows.push(CycleRow {
-                        cycle: r.cycle,
+                    failed_rows.push(CycleRow::new(
+                        &r,
                         t_s,
                         nodes,
-                        train_samples: r.samples,
-                        train_s: r.seconds,
-                        mcc: f64::NAN,
-                        f1: f64::NAN,
-                        n: 0,
-                        confusion: ConfusionMatrix::default(),
-                        epochs: r.epochs,
-                        steps: r.steps,
-                        lr: r.lr,
-                        train_loss: r.train_loss.unwrap_or(f64::NAN),
-                        timed_out: r.timed_out,
-                        merged: r.merged_submissions,
-                        wall_s: wall.elapsed().as_secs_f64(),
-                        error: r.error.clone(),
-                    });
+                        None,
+                        wall.elapsed().as_secs_f64(),
+                    ));
                 }
             }
         }
