@@ -89,6 +89,19 @@ pub struct OGraphConfig {
     /// `Some(filter)` = only voxels the filter keeps (e.g. `WithReturns`, the voxels an
     /// estimator sees in a live map). Not in DESIGN.md; `None` keeps its behaviour.
     pub sample_filter: Option<VoxelFilter>,
+    /// Object-level NTR labels, metres (not in DESIGN.md; 0 = off, DESIGN's labels). A
+    /// collision labels the part of an obstacle the robot's box touched; the rest of the object
+    /// (a trunk's far side, the rest of a dense bush) is just as impassable. With a positive
+    /// value, an unlabelled voxel with lidar returns takes the NTR label in training cubes when
+    /// it is connected to an NTR voxel with returns (the seed) through unlabelled voxels with
+    /// returns (26-neighbourhood), every one of them within this distance of the seed and not
+    /// below it (so growth stays off the ground the obstacle stands on). Stored labels are
+    /// unchanged; see [`OGraph::training_label`](crate::OGraph::training_label).
+    pub ntr_growth_m: f64,
+    /// Object-level growth enters only voxels whose NDT-TM permeability (misses / (hits +
+    /// misses)) is at most this: growth follows matter that stops most rays, as a trunk or a
+    /// dense bush does, and not the permeable vegetation around it. `1` = no limit.
+    pub ntr_growth_max_permeability: f64,
     /// Edge of a training cube, voxels.
     pub cube_voxels: u32,
     /// A cube is a training sample only with at least this many voxels.
@@ -116,6 +129,8 @@ impl Default for OGraphConfig {
             voxel_filter: VoxelFilter::WithReturns,
             robot_reach_m: 1.5,
             sample_filter: None,
+            ntr_growth_m: 0.0,
+            ntr_growth_max_permeability: 1.0,
             cube_voxels: 32,
             min_cube_voxels: 100,
             min_labelled_voxels: 1,
@@ -220,6 +235,18 @@ impl OGraphConfig {
             "robot_reach_m",
             self.robot_reach_m,
             "must be finite and >= 0",
+        )?;
+        check(
+            non_negative(self.ntr_growth_m),
+            "ntr_growth_m",
+            self.ntr_growth_m,
+            "must be finite and >= 0",
+        )?;
+        check(
+            (0.0..=1.0).contains(&self.ntr_growth_max_permeability),
+            "ntr_growth_max_permeability",
+            self.ntr_growth_max_permeability,
+            "must be in [0, 1]",
         )?;
         check(
             positive(self.cycle_period_s),

@@ -4,9 +4,9 @@ use std::time::Instant;
 
 use colmap::Label;
 use nalgebra::Point3;
-use rustc_hash::FxHashMap;
+use rustc_hash::{FxHashMap, FxHashSet};
 use serde::{Deserialize, Serialize};
-use voxmap::{Voxel, VoxelKey};
+use voxmap::{FeatureName, Voxel, VoxelKey};
 
 use crate::batch::{MapBatch, RESOLUTION_TOLERANCE};
 use crate::config::{OGraphConfig, VoxelFilter};
@@ -182,6 +182,9 @@ pub struct OGraph {
     pub(crate) last_node: Option<NodeId>,
     pub(crate) last_time: Option<f64>,
     grid: NodeGrid,
+    /// Unlabelled voxels that object-level growth labels NTR (derived from the stored voxels
+    /// and `ntr_growth_m`, recomputed after every change).
+    grown: FxHashSet<VoxelKey>,
 }
 
 impl PartialEq for OGraph {
@@ -216,6 +219,7 @@ impl OGraph {
             last_node: None,
             last_time: None,
             grid: NodeGrid::new(cell),
+            grown: FxHashSet::default(),
         })
     }
 
@@ -241,6 +245,7 @@ impl OGraph {
         g.cycle = cycle;
         g.last_node = last_node;
         g.last_time = last_time;
+        g.grown = g.grow_ntr();
         Ok(g)
     }
 
@@ -253,6 +258,105 @@ impl OGraph {
     /// graph loaded from a file written with another setting. Stored voxels are unchanged.
     pub fn set_sample_filter(&mut self, filter: Option<VoxelFilter>) {
         self.config.sample_filter = filter;
+    }
+
+    /// Changes object-level NTR growth ([`OGraphConfig::ntr_growth_m`] and
+    /// [`ntr_growth_max_permeability`](OGraphConfig::ntr_growth_max_permeability)), e.g. for a graph
+    /// loaded from a file written with another setting. Stored voxels are unchanged.
+    ///
+    /// # Errors
+    /// [`OGraphError::InvalidConfig`] for a negative or non-finite distance or a permeability
+    /// outside `[0, 1]`; nothing changes.
+    pub fn set_ntr_growth(&mut self, metres: f64, max_permeability: f64) -> Result<()> {
+        let config = OGraphConfig {
+            ntr_growth_m: metres,
+            ntr_growth_max_permeability: max_permeability,
+            ..self.config.clone()
+        };
+        config.validate()?;
+        self.config = config;
+        self.grown = self.grow_ntr();
+        Ok(())
+    }
+
+    /// The label a voxel trains with: its stored label, or NTR where object-level growth
+    /// ([`OGraphConfig::ntr_growth_m`]) reaches an unlabelled voxel; `Unlabelled` for a key the
+    /// graph does not store.
+    pub fn training_label(&self, key: &VoxelKey) -> Label {
+        match self.get(key) {
+            Some(v) => self.label_of(key, v),
+            None => Label::Unlabelled,
+        }
+    }
+
+    /// Number of unlabelled voxels that object-level growth labels NTR.
+    pub fn grown_ntr(&self) -> usize {
+        self.grown.len()
+    }
+
+    /// The training label of the stored voxel `v` of `key`.
+    pub(crate) fn label_of(&self, key: &VoxelKey, v: &GraphVoxel) -> Label {
+        if v.label == Label::Unlabelled && self.grown.contains(key) {
+            Label::NonTraversable
+        } else {
+            v.label
+        }
+    }
+
+    /// Object-level NTR growth over the stored voxels: from every NTR voxel with returns (in
+    /// key order), a search through unlabelled voxels with returns and at most
+    /// `ntr_growth_max_permeability` in the upper half ball of radius `ntr_growth_m` around it
+    /// (26-neighbourhood).
+    fn grow_ntr(&self) -> FxHashSet<VoxelKey> {
+        let mut grown = FxHashSet::default();
+        let reach = self.config.ntr_growth_m / self.config.resolution;
+        if reach <= 0.0 {
+            return grown;
+        }
+        // In voxel units; the tolerance keeps a distance of exactly `ntr_growth_m` inside
+        // (0.3 / 0.1 is 2.9999999999999996 in floating point).
+        let r2 = reach * reach + 1e-6;
+        let returns = |v: &GraphVoxel| VoxelFilter::WithReturns.keeps(&v.voxel);
+        let max_perm = self.config.ntr_growth_max_permeability;
+        let solid =
+            |v: &GraphVoxel| f64::from(v.voxel.feature(FeatureName::Permeability)) <= max_perm;
+        let mut seeds: Vec<VoxelKey> = self
+            .iter_voxels()
+            .filter(|(_, v)| v.label == Label::NonTraversable && returns(v))
+            .map(|(k, _)| k)
+            .collect();
+        seeds.sort_unstable();
+        let mut seen: FxHashSet<VoxelKey> = FxHashSet::default();
+        let mut stack: Vec<VoxelKey> = Vec::new();
+        for seed in seeds {
+            seen.clear();
+            stack.clear();
+            stack.push(seed);
+            while let Some(k) = stack.pop() {
+                for dx in -1..=1 {
+                    for dy in -1..=1 {
+                        for dz in -1..=1 {
+                            let n = k.offset(dx, dy, dz);
+                            let d = [n.x - seed.x, n.y - seed.y, n.z - seed.z];
+                            let d2 = d.iter().map(|&c| f64::from(c) * f64::from(c)).sum::<f64>();
+                            if d[2] < 0 || d2 > r2 || seen.contains(&n) {
+                                continue;
+                            }
+                            let Some(v) = self.get(&n) else {
+                                continue;
+                            };
+                            if v.label != Label::Unlabelled || !returns(v) || !solid(v) {
+                                continue;
+                            }
+                            seen.insert(n);
+                            grown.insert(n);
+                            stack.push(n);
+                        }
+                    }
+                }
+            }
+        }
+        grown
     }
 
     /// Every node, in id (creation) order.
@@ -555,6 +659,7 @@ impl OGraph {
         }
         report.nodes = self.nodes.len();
         report.voxels = self.voxel_count;
+        self.grown = self.grow_ntr();
         report.seconds = start.elapsed().as_secs_f64();
         Ok(report)
     }

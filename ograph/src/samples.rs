@@ -138,12 +138,13 @@ impl OGraph {
             s.coords
                 .push([k.x - origin.x, k.y - origin.y, k.z - origin.z]);
             s.features.extend(names.iter().map(|&f| v.voxel.feature(f)));
-            s.labels.push(if v.label == Label::Traversable {
+            let label = self.label_of(&k, v);
+            s.labels.push(if label == Label::Traversable {
                 1.0
             } else {
                 0.0
             });
-            s.label_mask.push(v.label != Label::Unlabelled);
+            s.label_mask.push(label != Label::Unlabelled);
             s.observed.push(v.voxel.observed);
         });
         let enough = s.len() >= self.config.min_cube_voxels

@@ -2,6 +2,7 @@
 #![allow(clippy::unwrap_used)]
 
 mod common;
+mod growth;
 mod nodes;
 mod persist;
 mod samples;

@@ -2,7 +2,7 @@
 
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
-use burn::module::Module;
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -42,6 +42,14 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Decision threshold on p(TR) for metrics.
     pub threshold: f32,
+    /// Exponential moving average of the weights (Polyak averaging; not in DESIGN.md): with a
+    /// decay `d` in `(0, 1)` the trainer keeps `ema ← k·ema + (1 − k)·w` after every optimiser
+    /// step, `k = min(d, (1 + n) / (10 + n))` after `n` steps (so early steps are not tied to
+    /// the initial weights), and [`Trainer::model`] publishes the averaged weights (batch-norm
+    /// running statistics included). Training itself continues from the raw weights. `0`:
+    /// off, the raw weights are published.
+    #[serde(default)]
+    pub ema_decay: f64,
 }
 
 impl Default for TrainConfig {
@@ -58,6 +66,7 @@ impl Default for TrainConfig {
             augment: AugmentConfig::default(),
             seed: 0,
             threshold: 0.5,
+            ema_decay: 0.0,
         }
     }
 }
@@ -74,7 +83,8 @@ impl TrainConfig {
             && self.batch_size > 0
             && self.weight_ntr >= 0.0
             && self.weight_tr >= 0.0
-            && self.weight_ntr + self.weight_tr > 0.0;
+            && self.weight_ntr + self.weight_tr > 0.0
+            && (0.0..1.0).contains(&self.ema_decay);
         if ok {
             Ok(())
         } else {
@@ -144,6 +154,8 @@ pub struct FitReport {
 /// A network under training, with its Adam state.
 pub struct Trainer {
     net: Option<TravUNet>,
+    /// The moving average of the weights (`ema_decay > 0`), detached from autodiff.
+    ema: Option<TravUNet>,
     optim: ModuleOptimizer,
     net_config: TravNetConfig,
     config: TrainConfig,
@@ -192,6 +204,7 @@ impl Trainer {
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
         Ok(Self {
             net: Some(net),
+            ema: None,
             optim,
             net_config,
             config,
@@ -269,7 +282,29 @@ impl Trainer {
             .map(f64::from)
             .unwrap_or(f64::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
-        self.net = Some(self.optim.step(lr, net, grads));
+        let net = self.optim.step(lr, net, grads);
+        if self.config.ema_decay > 0.0 {
+            let n = self.steps_done as f64;
+            let keep = self.config.ema_decay.min((1.0 + n) / (10.0 + n));
+            self.ema = Some(match self.ema.take() {
+                None => deep_copy(&net, &self.net_config, &self.device)?.map(&mut Blend::detach()),
+                Some(ema) => {
+                    let mut blend = Blend::towards(&net, keep);
+                    let ema = ema.map(&mut blend);
+                    let left = blend.other.len();
+                    if blend.mismatched > 0 || left > 0 {
+                        return Err(TravNetError::Config {
+                            reason: format!(
+                                "weight average: {} tensors without a counterpart",
+                                blend.mismatched + left
+                            ),
+                        });
+                    }
+                    ema
+                }
+            });
+        }
+        self.net = Some(net);
         self.steps_done += 1;
         Ok(Some(value))
     }
@@ -356,7 +391,8 @@ impl Trainer {
         Ok(report)
     }
 
-    /// An evaluation-mode snapshot of the current weights as a [`TravModel`].
+    /// An evaluation-mode snapshot of the current weights as a [`TravModel`]: the moving
+    /// average when [`TrainConfig::ema_decay`] is on and a step has been taken.
     ///
     /// # Errors
     /// Names of the wrong count.
@@ -366,7 +402,7 @@ impl Trainer {
         train_samples: usize,
         note: &str,
     ) -> Result<TravModel> {
-        let Some(net) = &self.net else {
+        let Some(net) = self.ema.as_ref().or(self.net.as_ref()) else {
             return Err(TravNetError::LearnerStopped {
                 reason: "trainer lost its network after a failed step".into(),
             });
@@ -382,13 +418,93 @@ impl Trainer {
             note: note.to_string(),
         };
         TravModel::new(
-            net.clone(),
+            deep_copy(net, &self.net_config, &self.device)?,
             self.net_config.clone(),
             self.scaler.clone(),
             feature_names,
             metadata,
             self.device.clone(),
         )
+    }
+}
+
+/// A copy of `net` that shares no state with it. burn's `clone` shares the batch-norm running
+/// statistics, which training and mapping update in place, so a published model or the moving
+/// average made by `clone` would change as training goes on.
+fn deep_copy(net: &TravUNet, config: &TravNetConfig, device: &Device) -> Result<TravUNet> {
+    Ok(config
+        .try_init(device)?
+        .load_record(net.clone().into_record()))
+}
+
+/// Float tensors of a module (parameters and batch-norm running statistics) in visit order,
+/// flattened and detached.
+struct Collect(Vec<Tensor<1>>);
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val().detach();
+        let n = t.shape().num_elements();
+        self.0.push(t.reshape([n]));
+    }
+}
+
+/// Maps every float tensor `e` of a module to `keep·e + (1 − keep)·w`, `w` the tensor at the
+/// same visit position of another module of the same structure, detached. (Positions, not
+/// parameter ids: a deep copy has fresh ids.) Tensors without a counterpart of the same size
+/// are counted in `mismatched`.
+struct Blend {
+    other: std::vec::IntoIter<Tensor<1>>,
+    keep: f64,
+    mismatched: usize,
+}
+
+impl Blend {
+    /// Detaches every tensor (the first average: the weights themselves).
+    fn detach() -> Self {
+        Self {
+            other: Vec::new().into_iter(),
+            keep: 1.0,
+            mismatched: 0,
+        }
+    }
+
+    /// One moving-average step towards `net`'s weights.
+    fn towards(net: &TravUNet, keep: f64) -> Self {
+        let mut c = Collect(Vec::new());
+        net.visit(&mut c);
+        Self {
+            other: c.0.into_iter(),
+            keep,
+            mismatched: 0,
+        }
+    }
+}
+
+impl ModuleMapper for Blend {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let keep = self.keep;
+        let other = if keep < 1.0 { self.other.next() } else { None };
+        let size = param.val().shape().num_elements();
+        let other = match other {
+            Some(w) if w.shape().num_elements() == size => Some(w),
+            _ if keep < 1.0 => {
+                self.mismatched += 1;
+                None
+            }
+            _ => None,
+        };
+        param.map(|e| {
+            let e = e.detach();
+            match other {
+                Some(w) => {
+                    let dims: [usize; D] = e.dims();
+                    e.mul_scalar(keep)
+                        .add(w.reshape(dims).mul_scalar(1.0 - keep))
+                }
+                None => e,
+            }
+        })
     }
 }
 

@@ -191,3 +191,87 @@ fn cross_validation_runs_every_fold() {
     assert_eq!(folds.len(), 3);
     assert!(folds.iter().all(|f| f.scores.n > 0));
 }
+
+/// Every float tensor of a module (parameters and batch-norm running statistics), in visit
+/// order, as f64.
+fn weights(net: &trav_net::TravUNet) -> Vec<Vec<f64>> {
+    use burn::module::{Module, ModuleVisitor, Param};
+    use burn::tensor::Tensor;
+    struct V(Vec<Vec<f64>>);
+    impl ModuleVisitor for V {
+        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+            let v: Vec<f32> = p.val().into_data().convert::<f32>().try_into_vec().unwrap();
+            self.0.push(v.into_iter().map(f64::from).collect());
+        }
+    }
+    let mut v = V(Vec::new());
+    net.visit(&mut v);
+    v.0
+}
+
+#[test]
+fn ema_model_is_the_moving_average_of_the_raw_weights() {
+    use trav_net::{StandardScaler, Trainer};
+    let device = default_cpu_device();
+    let data: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 8)).collect();
+    let refs: Vec<&Sample> = data.iter().collect();
+    let net_cfg = small_net();
+    let scaler = StandardScaler::fit(refs.iter().copied(), 2).unwrap();
+    let decay = 0.8;
+    let trainer = |ema_decay: f64| {
+        let cfg = TrainConfig {
+            ema_decay,
+            ..fast_train()
+        };
+        Trainer::new(
+            net_cfg.try_init(&device).unwrap(),
+            net_cfg.clone(),
+            scaler.clone(),
+            cfg,
+            &device,
+        )
+        .unwrap()
+    };
+    // Same seeds and data: the raw trainer follows the averaging trainer's raw weights.
+    let (mut raw, mut avg) = (trainer(0.0), trainer(decay));
+    let mut expected: Option<Vec<Vec<f64>>> = None;
+    for n in 0..6 {
+        let batch = &refs[(n % 3) * 2..(n % 3) * 2 + 2];
+        raw.step(batch, 1e-2).unwrap();
+        avg.step(batch, 1e-2).unwrap();
+        let w = weights(&raw.model(names(), 6, "").unwrap().net);
+        let keep = decay.min((1.0 + n as f64) / (10.0 + n as f64));
+        expected = Some(match expected {
+            None => w.clone(),
+            Some(e) => e
+                .iter()
+                .zip(&w)
+                .map(|(a, b)| {
+                    a.iter()
+                        .zip(b)
+                        .map(|(x, y)| keep * x + (1.0 - keep) * y)
+                        .collect()
+                })
+                .collect(),
+        });
+        let got = weights(&avg.model(names(), 6, "").unwrap().net);
+        let want = expected.as_ref().unwrap();
+        assert_eq!(got.len(), want.len());
+        let mut moved = false;
+        for (ti, (g, e)) in got.iter().zip(want).enumerate() {
+            for (a, b) in g.iter().zip(e) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                    "step {n}, tensor {ti} of {} (len {}): {a} vs {b}",
+                    got.len(),
+                    g.len()
+                );
+            }
+        }
+        for (g, r) in got.iter().zip(&w) {
+            moved |= g.iter().zip(r).any(|(a, b)| (a - b).abs() > 1e-6);
+        }
+        // After the first step the average differs from the raw weights.
+        assert_eq!(moved, n > 0, "step {n}");
+    }
+}

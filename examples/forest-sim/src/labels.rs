@@ -10,7 +10,29 @@ use voxmap::VoxelKey;
 
 use crate::error::{ForestSimError, Result, check_positive};
 use crate::geometry::to_pose;
-use crate::scene::{Scene, Traversability};
+use crate::scene::{ObjectKind, Scene, Traversability};
+
+/// What decided a labelled voxel's class: the ground surface or an object of some kind.
+///
+/// For evaluation reports ("which kind of object does a model get wrong"); like the labels,
+/// never a training input.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum VoxelSource {
+    /// The terrain surface passes through the voxel (and no object decides it).
+    Ground,
+    /// An object of this kind occupies the voxel.
+    Object(ObjectKind),
+}
+
+impl VoxelSource {
+    /// Lower-case name: `ground`, or the object kind (`trunk`, `bush`, `guard_rail`, …).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Ground => "ground",
+            Self::Object(kind) => kind.name(),
+        }
+    }
+}
 
 /// Ground-truth labels of every voxel that the ground or an object occupies.
 ///
@@ -24,6 +46,7 @@ use crate::scene::{Scene, Traversability};
 pub struct GroundTruth {
     resolution: f64,
     labels: BTreeMap<VoxelKey, Traversability>,
+    sources: BTreeMap<VoxelKey, VoxelSource>,
 }
 
 impl GroundTruth {
@@ -35,6 +58,12 @@ impl GroundTruth {
     /// The label of one voxel, if the ground or an object occupies it.
     pub fn get(&self, key: &VoxelKey) -> Option<Traversability> {
         self.labels.get(key).copied()
+    }
+
+    /// What decided the label of one voxel: the object whose class won (NTR over TR), an
+    /// object over the ground where both give the same class.
+    pub fn source(&self, key: &VoxelKey) -> Option<VoxelSource> {
+        self.sources.get(key).copied()
     }
 
     /// The label of the voxel containing the world point `p`.
@@ -91,11 +120,18 @@ impl GroundTruth {
         w.flush().map_err(io)
     }
 
-    fn insert(&mut self, key: VoxelKey, label: Traversability) {
-        self.labels
-            .entry(key)
-            .and_modify(|l| *l = (*l).min(label))
-            .or_insert(label);
+    fn insert(&mut self, key: VoxelKey, label: Traversability, source: VoxelSource) {
+        let old = self.labels.get(&key).copied();
+        let wins = match old {
+            None => true,
+            Some(l) => {
+                label < l || (label == l && self.sources.get(&key) == Some(&VoxelSource::Ground))
+            }
+        };
+        if wins {
+            self.labels.insert(key, label);
+            self.sources.insert(key, source);
+        }
     }
 }
 
@@ -109,6 +145,7 @@ impl Scene {
         let mut truth = GroundTruth {
             resolution,
             labels: BTreeMap::new(),
+            sources: BTreeMap::new(),
         };
         let terrain = self.terrain();
         let [x0, y0, x1, y1] = self.bounds();
@@ -148,7 +185,7 @@ impl Scene {
                 let k0 = (lo / resolution).floor() as i32;
                 let k1 = (hi / resolution).floor() as i32;
                 for k in k0..=k1 {
-                    truth.insert(VoxelKey::new(i, j, k), label);
+                    truth.insert(VoxelKey::new(i, j, k), label, VoxelSource::Ground);
                 }
             }
         }
@@ -178,7 +215,7 @@ impl Scene {
                         }
                         let pose = to_pose(&Isometry3::translation(c.x, c.y, c.z));
                         if placed.intersects_cuboid(&pose, half) {
-                            truth.insert(key, object.label);
+                            truth.insert(key, object.label, VoxelSource::Object(object.kind));
                         }
                     }
                 }

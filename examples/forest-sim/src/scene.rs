@@ -103,7 +103,7 @@ pub enum Material {
 }
 
 /// What an object is (drives its default label, material and whether it is a medium).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
 pub enum ObjectKind {
     /// Standing tree trunk (rigid, NTR).
     Trunk,
@@ -127,6 +127,25 @@ pub enum ObjectKind {
     Wall,
     /// Shipping container (rigid, NTR).
     Container,
+}
+
+impl ObjectKind {
+    /// Lower-case name (`trunk`, `guard_rail`, …).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Trunk => "trunk",
+            Self::Log => "log",
+            Self::Sapling => "sapling",
+            Self::Grass => "grass",
+            Self::Bush => "bush",
+            Self::Bramble => "bramble",
+            Self::Post => "post",
+            Self::Barrel => "barrel",
+            Self::GuardRail => "guard_rail",
+            Self::Wall => "wall",
+            Self::Container => "container",
+        }
+    }
 }
 
 /// One object of a scene.

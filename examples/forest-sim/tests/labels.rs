@@ -3,6 +3,7 @@
 use forest_sim::na::Point3;
 use forest_sim::{
     ObjectKind, ObjectShape, Scene, SceneConfig, ScenePreset, Terrain, Traversability, VoxelKey,
+    VoxelSource,
 };
 
 use crate::common::{flat, scene, trunk};
@@ -65,6 +66,12 @@ fn steep_ground_is_ntr() {
         truth.at_point(&Point3::new(1.05, 0.0, 1.05)),
         Some(Traversability::NonTraversable)
     );
+    // No object: the ground decides every label, and every label has its source.
+    assert!(
+        truth
+            .iter()
+            .all(|(k, _)| truth.source(k) == Some(VoxelSource::Ground))
+    );
 }
 
 #[test]
@@ -75,6 +82,7 @@ fn generated_scene_labels_follow_its_objects() {
     let truth = scene.ground_truth(0.1).unwrap();
     let (tr, ntr) = truth.class_counts();
     assert!(tr > 0 && ntr > 0);
+    assert!(truth.iter().all(|(k, _)| truth.source(k).is_some()));
     let mut checked = 0;
     for object in scene.objects() {
         if let (ObjectKind::Trunk, ObjectShape::Cylinder { base, .. }) =
@@ -83,6 +91,11 @@ fn generated_scene_labels_follow_its_objects() {
             let ground = scene.terrain().height(base.x, base.y);
             let p = Point3::new(base.x, base.y, ground + 0.5);
             assert_eq!(truth.at_point(&p), Some(Traversability::NonTraversable));
+            let key = VoxelKey::from_point(&p, 0.1);
+            assert_eq!(
+                truth.source(&key),
+                Some(VoxelSource::Object(ObjectKind::Trunk))
+            );
             checked += 1;
         }
     }

@@ -129,6 +129,18 @@ pub const COLLISION_GROUND_CLEARANCE_M: f64 = 0.15;
 /// there keeps the model near its peak while the graph grows.
 pub const LR_WARMUP_STEPS: usize = 100;
 
+/// Object-level NTR growth of the graph's labels, metres ([`OGraphConfig::ntr_growth_m`]; 0 in
+/// DESIGN.md). See examples/pipeline/README.md for what it measured.
+pub const NTR_GROWTH_M: f64 = 0.5;
+
+/// Object-level growth stops at voxels more permeable than this
+/// ([`OGraphConfig::ntr_growth_max_permeability`]).
+pub const NTR_GROWTH_MAX_PERMEABILITY: f64 = 0.5;
+
+/// Decay of the moving average of the weights that the learner publishes
+/// ([`TrainConfig::ema_decay`]; 0 = off in DESIGN.md). See examples/pipeline/README.md.
+pub const EMA_DECAY: f64 = 0.99;
+
 /// Every parameter of `trav-pipeline run`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -177,6 +189,8 @@ impl Default for RunConfig {
             // the map's, and the held-out MCC fall from cycle to cycle.
             graph: OGraphConfig {
                 sample_filter: Some(VoxelFilter::WithReturns),
+                ntr_growth_m: NTR_GROWTH_M,
+                ntr_growth_max_permeability: NTR_GROWTH_MAX_PERMEABILITY,
                 ..OGraphConfig::default()
             },
             online: OnlineConfig {
@@ -186,6 +200,7 @@ impl Default for RunConfig {
                 },
                 train: TrainConfig {
                     batch_size: ONLINE_BATCH_CUBES,
+                    ema_decay: EMA_DECAY,
                     ..TrainConfig::default()
                 },
                 cycle_period_s: TRAIN_BUDGET_S,

@@ -9,12 +9,14 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use colmap::Label;
 use colmap::{ColMapConfig, RobotBox, StateLog};
+use forest_sim::VoxelSource;
 use nalgebra::{Isometry3, Point3};
 use ograph::{OGraph, OGraphConfig, SnapshotBuffer, UpdateReport, VoxelFilter};
 use serde::Serialize;
 use trav_net::ConfusionMatrix;
 use voxmap::{VoxMapConfig, VoxelKey, VoxelMap};
 
+use crate::report::SourceErrors;
 use crate::source::{Event, Source};
 
 /// Seconds a cycle boundary may come early (pose times are rounded to 1 µs).
@@ -103,13 +105,23 @@ pub struct LabelQuality {
     pub ntr_free: usize,
     /// Matthews correlation of the labels with the truth (over voxels that have both).
     pub mcc: f64,
+    /// Of the NTR labels, those from object-level growth (`graph.ntr_growth_m`).
+    pub grown_ntr: usize,
+    /// The labelled voxels with returns and a truth, by source (`tr`: labelled TR); empty
+    /// when the truth has no sources (a recording's `labels.csv`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub by_source: Vec<SourceErrors>,
 }
 
+/// Ground truth per voxel key: label (1 TR, 0 NTR) and, from the simulator, its source.
+pub type Truth = HashMap<VoxelKey, (u8, Option<VoxelSource>)>;
+
 impl LabelQuality {
-    /// Compares every labelled voxel of `graph` that has returns with `truth` (1 TR, 0 NTR
-    /// per voxel key), and counts the labelled ones without returns.
-    pub fn of(graph: &OGraph, truth: &HashMap<VoxelKey, u8>) -> Self {
+    /// Compares every labelled voxel of `graph` that has returns (its training label, object-level
+    /// growth included) with `truth`, and counts the labelled ones without returns.
+    pub fn of(graph: &OGraph, truth: &Truth) -> Self {
         let mut q = Self::default();
+        let mut sourced = Vec::new();
         for (key, v) in graph.iter_voxels() {
             if !VoxelFilter::WithReturns.keeps(&v.voxel) {
                 match v.label {
@@ -119,8 +131,14 @@ impl LabelQuality {
                 }
                 continue;
             }
-            let t = truth.get(&key).copied();
-            match (v.label, t) {
+            let label = graph.training_label(&key);
+            let t = truth.get(&key).map(|t| t.0);
+            if let (Some((l, Some(source))), Label::Traversable | Label::NonTraversable) =
+                (truth.get(&key), label)
+            {
+                sourced.push((source.name(), *l, label == Label::Traversable));
+            }
+            match (label, t) {
                 (Label::Unlabelled, _) => {}
                 (Label::Traversable, Some(1)) => q.tr_tr += 1,
                 (Label::Traversable, Some(_)) => q.tr_ntr += 1,
@@ -137,6 +155,8 @@ impl LabelQuality {
             fn_: q.tr_ntr as u64,
         }
         .mcc();
+        q.by_source = SourceErrors::tally(sourced);
+        q.grown_ntr = graph.grown_ntr();
         q
     }
 }

@@ -95,6 +95,52 @@ pub struct Metrics {
     pub confusion: ConfusionMatrix,
 }
 
+/// Voxels of one source (the simulator's ground truth: the ground or an object kind) and one
+/// true class, and how many of them a model predicts (or the self-supervision labels) TR.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct SourceErrors {
+    /// `ground` or the object kind (`trunk`, `bush`, …).
+    pub source: String,
+    /// The true class, `TR` or `NTR`.
+    pub truth: String,
+    /// Voxels of this source and class.
+    pub voxels: usize,
+    /// Of which predicted (or labelled) TR.
+    pub tr: usize,
+}
+
+impl SourceErrors {
+    /// Tallies `(source, true label 1 TR / 0 NTR, predicted or labelled TR)` triples, sorted by source, then
+    /// NTR before TR.
+    pub fn tally<'a>(rows: impl IntoIterator<Item = (&'a str, u8, bool)>) -> Vec<Self> {
+        let mut counts: std::collections::BTreeMap<(&str, u8), (usize, usize)> =
+            std::collections::BTreeMap::new();
+        for (source, label, tr) in rows {
+            let c = counts.entry((source, label)).or_default();
+            c.0 += 1;
+            c.1 += usize::from(tr);
+        }
+        counts
+            .into_iter()
+            .map(|((source, label), (voxels, tr))| Self {
+                source: source.to_string(),
+                truth: if label == 1 { "TR" } else { "NTR" }.to_string(),
+                voxels,
+                tr,
+            })
+            .collect()
+    }
+
+    /// Voxels the model gets wrong.
+    pub fn errors(&self) -> usize {
+        if self.truth == "TR" {
+            self.voxels - self.tr
+        } else {
+            self.tr
+        }
+    }
+}
+
 /// The held-out test set.
 #[derive(Clone, Debug, Serialize)]
 pub struct TestInfo {
@@ -129,6 +175,10 @@ pub struct Report {
     pub graph_cycles: Vec<GraphCycle>,
     /// Scores of the final model.
     pub final_: Metrics,
+    /// The final model's held-out predictions by what occupies each voxel (the ground or an
+    /// object kind; simulator test sets only, empty otherwise).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub final_by_source: Vec<SourceErrors>,
     /// Timings, seconds, and throughput.
     pub timing: serde_json::Value,
     /// Output files and sizes.
@@ -441,6 +491,25 @@ pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
         }
         h.push_str("</table>");
     }
+    if !report.final_by_source.is_empty() {
+        h.push_str(
+            "<h3>Final model by source</h3><p>Held-out voxels by what occupies them in the \
+             simulator and their true class.</p><table><tr><th>source</th><th>truth</th>\
+             <th>voxels</th><th>predicted TR</th><th>errors</th></tr>",
+        );
+        for e in &report.final_by_source {
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                esc(&e.source),
+                e.truth,
+                e.voxels,
+                e.tr,
+                e.errors()
+            );
+        }
+        h.push_str("</table>");
+    }
     if let Some(n) = &report.navigation {
         h.push_str(&n.html());
     }
@@ -463,6 +532,39 @@ pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn source_errors_count_each_source_and_class() {
+        let rows = [
+            ("trunk", 0, true),
+            ("ground", 1, true),
+            ("trunk", 0, false),
+            ("trunk", 0, true),
+            ("ground", 1, false),
+            ("bush", 1, true),
+        ];
+        let t = SourceErrors::tally(rows);
+        let got: Vec<_> = t
+            .iter()
+            .map(|e| {
+                (
+                    e.source.as_str(),
+                    e.truth.as_str(),
+                    e.voxels,
+                    e.tr,
+                    e.errors(),
+                )
+            })
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("bush", "TR", 1, 1, 0),
+                ("ground", "TR", 2, 1, 1),
+                ("trunk", "NTR", 3, 2, 2),
+            ]
+        );
+    }
 
     #[test]
     fn base64_matches_rfc4648_vectors() {

@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use costmap::{CellState, Costmap, TeVoxel};
+use forest_sim::VoxelSource;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
 use ograph::VoxelFilter;
@@ -32,12 +33,12 @@ use crate::data::{
     CUBE_VOXELS, LabelledVoxel, feature_names, from_graph_sample, predict_voxels,
     read_labelled_csv, score, tile,
 };
-use crate::frontend::{FrontEnd, GraphCycle, LabelQuality, Prequential};
+use crate::frontend::{FrontEnd, GraphCycle, LabelQuality, Prequential, Truth};
 use crate::nav::{NavReport, NavSetup, Navigation, navigate};
 use crate::ply::{PlyColumn, PlyType, write_ply};
 use crate::recording::{Recording, read_labels};
 use crate::report::{
-    CycleRow, Metrics, Report, TestInfo, html, prob_color, top_view_png, write_atomic,
+    CycleRow, Metrics, Report, SourceErrors, TestInfo, html, prob_color, top_view_png, write_atomic,
 };
 use crate::source::{ReplaySource, SimSource, Source};
 
@@ -102,6 +103,9 @@ fn parse_strategy(s: &str) -> std::result::Result<Strategy, String> {
 struct TestSet {
     info: TestInfo,
     samples: Vec<Sample>,
+    /// Simulator test sets: every test voxel with its source where it has a label (for the
+    /// final report by source).
+    sources: Option<(Vec<LabelledVoxel>, Vec<Option<VoxelSource>>)>,
 }
 
 /// The test voxels of a front end's graph: every voxel with lidar returns (what the
@@ -143,6 +147,7 @@ fn build_test_set(
 ) -> Result<TestSet> {
     let t = Instant::now();
     let res = config.map.resolution;
+    let mut sources = None;
     let (name, voxels) = if let Some(csv) = &a.test_csv {
         say(&format!("reading the test set {}", csv.display()));
         (
@@ -197,10 +202,10 @@ fn build_test_set(
             sim_cfg.scene.size[1],
             config.test.minutes
         );
-        (
-            name,
-            graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label())),
-        )
+        let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()));
+        let of = voxels.iter().map(|(k, _, _)| gt.source(k)).collect();
+        sources = Some((voxels.clone(), of));
+        (name, voxels)
     };
     let samples = tile(&voxels, set, CUBE_VOXELS, 0, true);
     let labelled: usize = samples.iter().map(Sample::labelled).sum();
@@ -217,7 +222,30 @@ fn build_test_set(
             build_s: t.elapsed().as_secs_f64(),
         },
         samples,
+        sources,
     })
+}
+
+/// The final model's held-out predictions tallied by voxel source (see [`SourceErrors`]).
+fn errors_by_source(
+    model: &Ensemble,
+    set: &FeatureSet,
+    voxels: &[LabelledVoxel],
+    sources: &[Option<VoxelSource>],
+    threshold: f32,
+) -> Result<Vec<SourceErrors>> {
+    // The same cubes as the scored samples, so the predictions are the scored ones.
+    let input: Vec<_> = voxels.iter().map(|(k, v, _)| (*k, *v)).collect();
+    let p = predict_voxels(model, &input, set, CUBE_VOXELS)?;
+    Ok(SourceErrors::tally(
+        voxels
+            .iter()
+            .zip(sources)
+            .zip(p)
+            .filter_map(|(((_, _, label), source), p)| {
+                Some((source.as_ref()?.name(), (*label)?, p >= threshold))
+            }),
+    ))
 }
 
 /// A published model to score.
@@ -310,12 +338,13 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     // Ground truth of the training data, when it has one: only to report how good the
     // self-supervised labels are (never seen by training).
     let res = config.map.resolution;
-    let (mut source, truth): (Box<dyn Source>, Option<HashMap<VoxelKey, u8>>) = match &a.recording {
+    let (mut source, truth): (Box<dyn Source>, Option<Truth>) = match &a.recording {
         Some(dir) => {
             let rec = Recording::open(dir)?;
             let labels = rec.dir.join("labels.csv");
             let truth = if labels.exists() {
-                Some(read_labels(&labels, res)?)
+                let l = read_labels(&labels, res)?;
+                Some(l.into_iter().map(|(k, l)| (k, (l, None))).collect())
             } else {
                 None
             };
@@ -323,13 +352,14 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         }
         None => {
             let src = SimSource::new(config.training_sim(a.scene, a.seed, a.minutes))?;
-            let truth = src
+            let gt = src
                 .simulator()
                 .scene()
                 .ground_truth(res)
-                .context("training scene ground truth")?
+                .context("training scene ground truth")?;
+            let truth = gt
                 .iter()
-                .map(|(k, l)| (*k, l.label()))
+                .map(|(k, l)| (*k, (l.label(), gt.source(k))))
                 .collect();
             (Box::new(src), Some(truth))
         }
@@ -404,6 +434,11 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     if let Some(mut g) = resumed {
         skip_until = g.last_time();
         g.set_sample_filter(config.graph.sample_filter);
+        g.set_ntr_growth(
+            config.graph.ntr_growth_m,
+            config.graph.ntr_growth_max_permeability,
+        )
+        .context("graph.ntr_growth_m")?;
         front.graph = g;
         front.set_start(t0);
         say(&format!(
@@ -609,6 +644,12 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         }
     };
     let final_scores = score(&final_model, &test_samples, config.threshold)?;
+    let final_by_source = match &test.sources {
+        Some((voxels, sources)) => {
+            errors_by_source(&final_model, &set, voxels, sources, config.threshold)?
+        }
+        None => Vec::new(),
+    };
     if let Some(m) = final_model.members.first() {
         m.save(&model_dir)?;
     }
@@ -670,6 +711,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         cycles: rows,
         graph_cycles,
         final_: metrics(&final_scores),
+        final_by_source,
         timing,
         outputs: json!({
             "model": model_dir,
