@@ -181,7 +181,10 @@ pub struct NavConfig {
     /// report it): cells within [`bump_radius_m`](Self::bump_radius_m) of such a point are
     /// impassable for the rest of the run. Both cost sources get it.
     pub bump_memory: bool,
-    /// See [`bump_memory`](Self::bump_memory), metres.
+    /// See [`bump_memory`](Self::bump_memory), metres. 1 m: the obstacles a learned costmap
+    /// misses are mostly dense bushes up to 0.9 m in radius, and a smaller disc sent the robot
+    /// into the same bush again (measured over 45 goals: 0.5 m reached 21, 1 m 31; see
+    /// examples/pipeline/README.md).
     pub bump_radius_m: f64,
     /// Lidar columns per sweep while navigating (`None`: the run's).
     pub lidar_columns: Option<usize>,
@@ -230,7 +233,7 @@ impl Default for NavConfig {
             }),
             geofence_margin_m: 0.9,
             bump_memory: true,
-            bump_radius_m: 0.5,
+            bump_radius_m: 1.0,
             lidar_columns: Some(600),
             drift: false,
             learned: true,
@@ -1732,8 +1735,9 @@ mod tests {
 /// Measurement on the default run's scene (dense seed 0, 30 × 30 m) with a saved model, not a
 /// unit test: `NAV_MODEL=out/model cargo test --release -p trav-pipeline --bin trav-pipeline
 /// dense_scene -- --ignored --nocapture` (optional: `NAV_SEED` = the goals' seed, default 7 as
-/// in the default run; `NAV_CONFIG` = a TOML file of [`NavConfig`] fields; without `NAV_MODEL`
-/// only the geometric baseline runs).
+/// in the default run; `NAV_CONFIG` = a TOML file of [`NavConfig`] fields; `NAV_RUN_CONFIG` = a
+/// `run --config` file, whose `[nav]` and `[costmap]` apply; without `NAV_MODEL` only the
+/// geometric baseline runs).
 #[cfg(test)]
 mod measure {
     #![allow(clippy::unwrap_used)]
@@ -1743,7 +1747,10 @@ mod measure {
     #[test]
     #[ignore = "a measurement on the default scene, minutes of wall time"]
     fn dense_scene() {
-        let run = RunConfig::default();
+        let run = match std::env::var("NAV_RUN_CONFIG") {
+            Ok(path) => RunConfig::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap(),
+            Err(_) => RunConfig::default(),
+        };
         let sim = run.training_sim(SceneArg::Dense, 0, 8.0);
         let scene = Arc::new(Scene::generate(&sim.scene).unwrap());
         let setup = NavSetup {
@@ -1754,7 +1761,7 @@ mod measure {
         };
         let config: NavConfig = match std::env::var("NAV_CONFIG") {
             Ok(path) => toml::from_str(&std::fs::read_to_string(path).unwrap()).unwrap(),
-            Err(_) => NavConfig::default(),
+            Err(_) => run.nav.clone(),
         };
         let seed = std::env::var("NAV_SEED").map_or(config.seed, |v| v.parse().unwrap());
         let model = std::env::var("NAV_MODEL").ok().map(|dir| {
