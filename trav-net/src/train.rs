@@ -283,30 +283,35 @@ impl Trainer {
             .unwrap_or(f64::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         let net = self.optim.step(lr, net, grads);
-        if self.config.ema_decay > 0.0 {
-            let n = self.steps_done as f64;
-            let keep = self.config.ema_decay.min((1.0 + n) / (10.0 + n));
-            self.ema = Some(match self.ema.take() {
-                None => deep_copy(&net, &self.net_config, &self.device)?.map(&mut Blend::detach()),
-                Some(ema) => {
-                    let mut blend = Blend::towards(&net, keep);
-                    let ema = ema.map(&mut blend);
-                    let left = blend.other.len();
-                    if blend.mismatched > 0 || left > 0 {
-                        return Err(TravNetError::Config {
-                            reason: format!(
-                                "weight average: {} tensors without a counterpart",
-                                blend.mismatched + left
-                            ),
-                        });
-                    }
-                    ema
-                }
-            });
-        }
+        let averaged = (self.config.ema_decay > 0.0).then(|| self.averaged(&net));
         self.net = Some(net);
         self.steps_done += 1;
+        if let Some(ema) = averaged {
+            self.ema = Some(ema?);
+        }
         Ok(Some(value))
+    }
+
+    /// The moving average after a step to `net` (the first: a copy of `net`). On error the
+    /// average is dropped (the next step starts a new one from its weights).
+    fn averaged(&mut self, net: &TravUNet) -> Result<TravUNet> {
+        let n = self.steps_done as f64;
+        let keep = self.config.ema_decay.min((1.0 + n) / (10.0 + n));
+        let Some(ema) = self.ema.take() else {
+            return Ok(deep_copy(net, &self.net_config, &self.device)?.map(&mut Blend::detach()));
+        };
+        let mut blend = Blend::towards(net, keep);
+        let ema = ema.map(&mut blend);
+        let left = blend.other.len();
+        if blend.mismatched > 0 || left > 0 {
+            return Err(TravNetError::Config {
+                reason: format!(
+                    "weight average: {} tensors without a counterpart",
+                    blend.mismatched + left
+                ),
+            });
+        }
+        Ok(ema)
     }
 
     /// Optimiser steps this trainer has taken over its lifetime (every `fit` and `step`).
