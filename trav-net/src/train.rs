@@ -154,7 +154,7 @@ pub struct FitReport {
 /// A network under training, with its Adam state.
 pub struct Trainer {
     net: Option<TravUNet>,
-    /// The moving average of the weights (`ema_decay > 0`), detached from autodiff.
+    /// The moving average of the weights (`ema_decay > 0`), on the plain device.
     ema: Option<TravUNet>,
     optim: ModuleOptimizer,
     net_config: TravNetConfig,
@@ -292,15 +292,19 @@ impl Trainer {
         Ok(Some(value))
     }
 
-    /// The moving average after a step to `net` (the first: a copy of `net`). On error the
-    /// average is dropped (the next step starts a new one from its weights).
+    /// The moving average after a step to `net` (the first: `net`'s weights). It lives on the
+    /// plain (non-autodiff) device: `valid()` gives plain tensors and batch-norm running
+    /// statistics that are synced and the copy's own (burn's `clone` shares them, and training
+    /// forwards and `map` update them in place). On error the average is dropped (the next step
+    /// starts a new one).
     fn averaged(&mut self, net: &TravUNet) -> Result<TravUNet> {
         let n = self.steps_done as f64;
         let keep = self.config.ema_decay.min((1.0 + n) / (10.0 + n));
+        let current = net.valid();
         let Some(ema) = self.ema.take() else {
-            return Ok(deep_copy(net, &self.net_config, &self.device)?.map(&mut Blend::detach()));
+            return Ok(current);
         };
-        let mut blend = Blend::towards(net, keep);
+        let mut blend = Blend::towards(&current, keep);
         let ema = ema.map(&mut blend);
         let left = blend.other.len();
         if blend.mismatched > 0 || left > 0 {
@@ -422,8 +426,10 @@ impl Trainer {
                 .unwrap_or(0),
             note: note.to_string(),
         };
+        // `TravModel::new` takes the evaluation (`valid`) copy: synced batch-norm statistics of
+        // its own.
         TravModel::new(
-            deep_copy(net, &self.net_config, &self.device)?,
+            net.clone(),
             self.net_config.clone(),
             self.scaler.clone(),
             feature_names,
@@ -431,15 +437,6 @@ impl Trainer {
             self.device.clone(),
         )
     }
-}
-
-/// A copy of `net` that shares no state with it. burn's `clone` shares the batch-norm running
-/// statistics, which training and mapping update in place, so a published model or the moving
-/// average made by `clone` would change as training goes on.
-fn deep_copy(net: &TravUNet, config: &TravNetConfig, device: &Device) -> Result<TravUNet> {
-    Ok(config
-        .try_init(device)?
-        .load_record(net.clone().into_record()))
 }
 
 /// Float tensors of a module (parameters and batch-norm running statistics) in visit order,
@@ -456,8 +453,8 @@ impl ModuleVisitor for Collect {
 
 /// Maps every float tensor `e` of a module to `keep·e + (1 − keep)·w`, `w` the tensor at the
 /// same visit position of another module of the same structure, detached. (Positions, not
-/// parameter ids: a deep copy has fresh ids.) Tensors without a counterpart of the same size
-/// are counted in `mismatched`.
+/// parameter ids, so the modules need not share ids.) Tensors without a counterpart of the
+/// same size are counted in `mismatched`.
 struct Blend {
     other: std::vec::IntoIter<Tensor<1>>,
     keep: f64,
@@ -465,15 +462,6 @@ struct Blend {
 }
 
 impl Blend {
-    /// Detaches every tensor (the first average: the weights themselves).
-    fn detach() -> Self {
-        Self {
-            other: Vec::new().into_iter(),
-            keep: 1.0,
-            mismatched: 0,
-        }
-    }
-
     /// One moving-average step towards `net`'s weights.
     fn towards(net: &TravUNet, keep: f64) -> Self {
         let mut c = Collect(Vec::new());
@@ -489,16 +477,14 @@ impl Blend {
 impl ModuleMapper for Blend {
     fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
         let keep = self.keep;
-        let other = if keep < 1.0 { self.other.next() } else { None };
         let size = param.val().shape().num_elements();
-        let other = match other {
-            Some(w) if w.shape().num_elements() == size => Some(w),
-            _ if keep < 1.0 => {
-                self.mismatched += 1;
-                None
-            }
-            _ => None,
-        };
+        let other = self
+            .other
+            .next()
+            .filter(|w| w.shape().num_elements() == size);
+        if other.is_none() {
+            self.mismatched += 1;
+        }
         param.map(|e| {
             let e = e.detach();
             match other {
