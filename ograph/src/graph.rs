@@ -284,7 +284,7 @@ impl OGraph {
     /// graph does not store.
     pub fn training_label(&self, key: &VoxelKey) -> Label {
         match self.get(key) {
-            Some(v) => self.label_of(key, v),
+            Some(v) => self.training_label_of(key, v),
             None => Label::Unlabelled,
         }
     }
@@ -294,8 +294,9 @@ impl OGraph {
         self.grown.len()
     }
 
-    /// The training label of the stored voxel `v` of `key`.
-    pub(crate) fn label_of(&self, key: &VoxelKey, v: &GraphVoxel) -> Label {
+    /// [`training_label`](Self::training_label) of a stored voxel already at hand (`v` is the
+    /// voxel of `key`, e.g. from [`iter_voxels`](Self::iter_voxels)): no lookup.
+    pub fn training_label_of(&self, key: &VoxelKey, v: &GraphVoxel) -> Label {
         if v.label == Label::Unlabelled && self.grown.contains(key) {
             Label::NonTraversable
         } else {

@@ -138,7 +138,7 @@ impl OGraph {
             s.coords
                 .push([k.x - origin.x, k.y - origin.y, k.z - origin.z]);
             s.features.extend(names.iter().map(|&f| v.voxel.feature(f)));
-            let label = self.label_of(&k, v);
+            let label = self.training_label_of(&k, v);
             s.labels.push(if label == Label::Traversable {
                 1.0
             } else {

@@ -131,10 +131,11 @@ impl LabelQuality {
                 }
                 continue;
             }
-            let label = graph.training_label(&key);
-            let t = truth.get(&key).map(|t| t.0);
+            let label = graph.training_label_of(&key, v);
+            let entry = truth.get(&key);
+            let t = entry.map(|t| t.0);
             if let (Some((l, Some(source))), Label::Traversable | Label::NonTraversable) =
-                (truth.get(&key), label)
+                (entry, label)
             {
                 sourced.push((source.name(), *l, label == Label::Traversable));
             }

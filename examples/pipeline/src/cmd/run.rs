@@ -203,8 +203,7 @@ fn build_test_set(
             config.test.minutes
         );
         let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()));
-        let of = voxels.iter().map(|(k, _, _)| gt.source(k)).collect();
-        sources = Some((voxels.clone(), of));
+        sources = Some(voxels.iter().map(|(k, _, _)| gt.source(k)).collect());
         (name, voxels)
     };
     let samples = tile(&voxels, set, CUBE_VOXELS, 0, true);
@@ -222,7 +221,8 @@ fn build_test_set(
             build_s: t.elapsed().as_secs_f64(),
         },
         samples,
-        sources,
+        // The voxels themselves are needed only with sources (moved, not copied).
+        sources: sources.map(|of| (voxels, of)),
     })
 }
 
