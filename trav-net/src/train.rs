@@ -50,6 +50,13 @@ pub struct TrainConfig {
     /// off, the raw weights are published.
     #[serde(default)]
     pub ema_decay: f64,
+    /// Stochastic weight averaging (Izmailov et al. 2018; not in DESIGN.md): with `Some(s)`
+    /// the published weights are the plain mean of the raw weights after every optimiser step
+    /// from step `s + 1` on (before that, the raw weights). Unlike [`Self::ema_decay`], whose
+    /// horizon is about `n / 9` steps after `n` steps, the mean spans the whole phase, e.g. all
+    /// fine-tune cycles after an online warm-up of `s` steps. Exclusive with `ema_decay`.
+    #[serde(default)]
+    pub swa_start_steps: Option<usize>,
 }
 
 impl Default for TrainConfig {
@@ -67,6 +74,7 @@ impl Default for TrainConfig {
             seed: 0,
             threshold: 0.5,
             ema_decay: 0.0,
+            swa_start_steps: None,
         }
     }
 }
@@ -84,7 +92,8 @@ impl TrainConfig {
             && self.weight_ntr >= 0.0
             && self.weight_tr >= 0.0
             && self.weight_ntr + self.weight_tr > 0.0
-            && (0.0..1.0).contains(&self.ema_decay);
+            && (0.0..1.0).contains(&self.ema_decay)
+            && !(self.ema_decay > 0.0 && self.swa_start_steps.is_some());
         if ok {
             Ok(())
         } else {
@@ -154,7 +163,7 @@ pub struct FitReport {
 /// A network under training, with its Adam state.
 pub struct Trainer {
     net: Option<TravUNet>,
-    /// The moving average of the weights (`ema_decay > 0`), on the plain device.
+    /// The weight average (`ema_decay > 0` or `swa_start_steps`), on the plain device.
     ema: Option<TravUNet>,
     optim: ModuleOptimizer,
     net_config: TravNetConfig,
@@ -283,7 +292,7 @@ impl Trainer {
             .unwrap_or(f64::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         let net = self.optim.step(lr, net, grads);
-        let averaged = (self.config.ema_decay > 0.0).then(|| self.averaged(&net));
+        let averaged = self.averaging().then(|| self.averaged(&net));
         self.net = Some(net);
         self.steps_done += 1;
         if let Some(ema) = averaged {
@@ -298,10 +307,23 @@ impl Trainer {
     /// forwards and `map` update them in place). On error the average is dropped (the next step
     /// starts a new one).
     fn averaged(&mut self, net: &TravUNet) -> Result<TravUNet> {
-        let n = self.steps_done as f64;
-        let keep = self.config.ema_decay.min((1.0 + n) / (10.0 + n));
+        // `net` holds the weights after step `n + 1`.
+        let n = self.steps_done;
+        let keep = match self.config.swa_start_steps {
+            // The mean of the `c` weights after steps `s + 1 ..= n + 1`: the previous mean
+            // (of c − 1) keeps (c − 1) / c; none before `s + 1`.
+            Some(s) if n < s => 0.0,
+            Some(s) => {
+                let c = (n + 1 - s) as f64;
+                (c - 1.0) / c
+            }
+            None => {
+                let n = n as f64;
+                self.config.ema_decay.min((1.0 + n) / (10.0 + n))
+            }
+        };
         let current = net.valid();
-        let Some(ema) = self.ema.take() else {
+        let Some(ema) = self.ema.take().filter(|_| keep > 0.0) else {
             return Ok(current);
         };
         let mut blend = Blend::towards(&current, keep);
@@ -316,6 +338,12 @@ impl Trainer {
             });
         }
         Ok(ema)
+    }
+
+    /// Whether the published weights are an average ([`TrainConfig::ema_decay`] or
+    /// [`TrainConfig::swa_start_steps`]).
+    fn averaging(&self) -> bool {
+        self.config.ema_decay > 0.0 || self.config.swa_start_steps.is_some()
     }
 
     /// Optimiser steps this trainer has taken over its lifetime (every `fit` and `step`).
@@ -400,8 +428,9 @@ impl Trainer {
         Ok(report)
     }
 
-    /// An evaluation-mode snapshot of the current weights as a [`TravModel`]: the moving
-    /// average when [`TrainConfig::ema_decay`] is on and a step has been taken.
+    /// An evaluation-mode snapshot of the current weights as a [`TravModel`]: the weight
+    /// average when [`TrainConfig::ema_decay`] or [`TrainConfig::swa_start_steps`] is on and a
+    /// step has been taken.
     ///
     /// # Errors
     /// Names of the wrong count.

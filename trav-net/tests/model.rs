@@ -275,3 +275,76 @@ fn ema_model_is_the_moving_average_of_the_raw_weights() {
         assert_eq!(moved, n > 0, "step {n}");
     }
 }
+
+#[test]
+fn swa_model_is_the_mean_of_the_raw_weights_after_the_start_step() {
+    use trav_net::{StandardScaler, Trainer};
+    let device = default_cpu_device();
+    let data: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 8)).collect();
+    let refs: Vec<&Sample> = data.iter().collect();
+    let net_cfg = small_net();
+    let scaler = StandardScaler::fit(refs.iter().copied(), 2).unwrap();
+    let start = 2;
+    let trainer = |swa_start_steps: Option<usize>| {
+        let cfg = TrainConfig {
+            swa_start_steps,
+            ..fast_train()
+        };
+        Trainer::new(
+            net_cfg.try_init(&device).unwrap(),
+            net_cfg.clone(),
+            scaler.clone(),
+            cfg,
+            &device,
+        )
+        .unwrap()
+    };
+    let (mut raw, mut avg) = (trainer(None), trainer(Some(start)));
+    // The raw weights after each step, kept to average them directly (not by a recurrence).
+    let mut history: Vec<Vec<Vec<f64>>> = Vec::new();
+    for step in 1..=7 {
+        let batch = &refs[(step % 3) * 2..(step % 3) * 2 + 2];
+        raw.step(batch, 1e-2).unwrap();
+        avg.step(batch, 1e-2).unwrap();
+        history.push(weights(&raw.model(names(), 6, "").unwrap().net));
+        // Steps start+1 ..= step, or only the current one before the start.
+        let from = if step <= start { step } else { start + 1 };
+        let span = &history[from - 1..step];
+        let want: Vec<Vec<f64>> = (0..span[0].len())
+            .map(|t| {
+                (0..span[0][t].len())
+                    .map(|i| span.iter().map(|w| w[t][i]).sum::<f64>() / span.len() as f64)
+                    .collect()
+            })
+            .collect();
+        let got = weights(&avg.model(names(), 6, "").unwrap().net);
+        assert_eq!(got.len(), want.len());
+        let mut moved = false;
+        for (ti, ((g, e), r)) in got.iter().zip(&want).zip(&history[step - 1]).enumerate() {
+            for (a, b) in g.iter().zip(e) {
+                assert!(
+                    (a - b).abs() <= 1e-5 * (1.0 + b.abs()),
+                    "step {step}, tensor {ti}: {a} vs {b}"
+                );
+            }
+            moved |= g.iter().zip(r).any(|(a, b)| (a - b).abs() > 1e-6);
+        }
+        // The raw weights until the second averaged step.
+        assert_eq!(moved, step > start + 1, "step {step}");
+    }
+}
+
+#[test]
+fn ema_and_swa_together_are_rejected() {
+    let cfg = TrainConfig {
+        ema_decay: 0.9,
+        swa_start_steps: Some(3),
+        ..TrainConfig::default()
+    };
+    assert!(cfg.validate().is_err());
+    let swa = TrainConfig {
+        swa_start_steps: Some(3),
+        ..TrainConfig::default()
+    };
+    assert!(swa.validate().is_ok());
+}

@@ -18,7 +18,7 @@ pub enum VoxMapError {
     },
     /// A feature name is not one of the DESIGN.md §6 column names.
     #[error(
-        "unknown feature `{name}` (expected a ForestTrav column name such as `occupancy_log_probability`, or a set `ohm` / `occ_int_hm_mr`)"
+        "unknown feature `{name}` (expected a ForestTrav column name such as `occupancy_log_probability`, or a set `ohm` / `ohm_ratio` / `occ_int_hm_mr`)"
     )]
     UnknownFeature {
         /// The name given.

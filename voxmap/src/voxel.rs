@@ -207,6 +207,10 @@ impl std::fmt::Display for FeatureName {
 /// use voxmap::{FeatureName, FeatureSet};
 /// let set = FeatureSet::parse("occ_int_hm_mr").unwrap();
 /// assert_eq!(set.names()[0], FeatureName::MeanCount);
+/// // `ohm` without the raw counts, which grow with observation time: permeability instead.
+/// let rates = FeatureSet::parse("ohm_ratio").unwrap();
+/// assert_eq!(rates.names()[0], FeatureName::Permeability);
+/// assert!(!rates.names().contains(&FeatureName::HitCount));
 /// let custom = FeatureSet::parse("hit_count,miss_count").unwrap();
 /// assert_eq!(custom.len(), 2);
 /// assert!(FeatureSet::parse("colour").is_err());
@@ -257,7 +261,30 @@ impl FeatureSet {
         ])
     }
 
-    /// Parses a set name (`occ_int_hm_mr`, `ohm`) or a comma-separated list of column names.
+    /// `ohm_ratio` (not in DESIGN.md; the pipeline's online default): `ohm` with its raw counts
+    /// (hit_count, miss_count, mean_count) replaced by permeability, miss / (hit + miss):
+    /// permeability, occupancy_log_probability, intensity_mean, intensity_covariance,
+    /// covariance_{xx,xy,xz,yy,yz,zz}_sqrt. Counts grow with how long and how closely a voxel
+    /// was observed, which differs between the robot's own path and any other drive; a rate
+    /// does not.
+    pub fn ohm_ratio() -> Self {
+        use FeatureName as F;
+        Self::new(vec![
+            F::Permeability,
+            F::OccupancyLogProbability,
+            F::IntensityMean,
+            F::IntensityCovariance,
+            F::CovarianceXxSqrt,
+            F::CovarianceXySqrt,
+            F::CovarianceXzSqrt,
+            F::CovarianceYySqrt,
+            F::CovarianceYzSqrt,
+            F::CovarianceZzSqrt,
+        ])
+    }
+
+    /// Parses a set name (`occ_int_hm_mr`, `ohm`, `ohm_ratio`) or a comma-separated list of
+    /// column names.
     ///
     /// # Errors
     /// [`VoxMapError::UnknownFeature`] for a name that is neither.
@@ -265,6 +292,7 @@ impl FeatureSet {
         match spec.trim() {
             "occ_int_hm_mr" => Ok(Self::occ_int_hm_mr()),
             "ohm" => Ok(Self::ohm()),
+            "ohm_ratio" => Ok(Self::ohm_ratio()),
             list => list
                 .split(',')
                 .map(|n| {

@@ -71,6 +71,9 @@ pub struct TestSetup {
     pub scene: Option<SceneArg>,
     /// Added to the training seed when `--test-seed` is not given.
     pub seed_offset: u64,
+    /// Held-out scenes (seeds `seed`, `seed + 1`, …), scored together; `report.json` adds each
+    /// one's final scores. More scenes make the MCC less dependent on one scene's objects.
+    pub scenes: usize,
     /// Minutes of operator-guided driving mapped on the test scene.
     pub minutes: f64,
     /// Scene size `[x, y]`, metres (a smaller scene than the training one keeps the default run short).
@@ -84,6 +87,7 @@ impl Default for TestSetup {
         Self {
             scene: None,
             seed_offset: 1000,
+            scenes: 1,
             minutes: 1.0,
             size: Some([20.0, 20.0]),
             lidar_columns: 1800,
@@ -136,6 +140,11 @@ pub const NTR_GROWTH_M: f64 = 0.5;
 /// Object-level growth stops at voxels more permeable than this
 /// ([`OGraphConfig::ntr_growth_max_permeability`]).
 pub const NTR_GROWTH_MAX_PERMEABILITY: f64 = 0.5;
+
+/// The online network's input features: voxmap's `ohm_ratio`, DESIGN.md's `ohm` with the raw
+/// hit, miss and sample counts replaced by permeability. On five held-out scenes the pooled
+/// final MCC rose from 0.53–0.55 (`ohm`) to 0.68–0.69; see examples/pipeline/README.md.
+pub const ONLINE_FEATURES: &str = "ohm_ratio";
 
 /// Decay of the moving average of the weights that the learner publishes
 /// ([`TrainConfig::ema_decay`]; 0 = off in DESIGN.md). See examples/pipeline/README.md.
@@ -209,7 +218,7 @@ impl Default for RunConfig {
             },
             net: NetSetup::default(),
             costmap: CostmapConfig::default(),
-            features: "ohm".into(),
+            features: ONLINE_FEATURES.into(),
             threshold: 0.5,
             te_cloud_half_extent_m: 10.0,
             nav: NavConfig::default(),

@@ -48,6 +48,10 @@ pub struct CycleRow {
     pub wall_s: f64,
     /// An error that made the cycle fail.
     pub error: Option<String>,
+    /// The cycle's held-out predictions by voxel source (simulator test sets only, empty
+    /// otherwise): which objects a model gets wrong, cycle by cycle.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub by_source: Vec<SourceErrors>,
 }
 
 impl CycleRow {
@@ -78,6 +82,7 @@ impl CycleRow {
             merged: r.merged_submissions,
             wall_s,
             error: r.error.clone(),
+            by_source: Vec::new(),
         }
     }
 }
@@ -141,6 +146,16 @@ impl SourceErrors {
     }
 }
 
+/// A model's scores on one held-out scene.
+#[derive(Clone, Debug, Serialize)]
+pub struct SceneMetrics {
+    /// The scene (as in [`TestInfo::name`]).
+    pub scene: String,
+    /// Its scores.
+    #[serde(flatten)]
+    pub metrics: Metrics,
+}
+
 /// The held-out test set.
 #[derive(Clone, Debug, Serialize)]
 pub struct TestInfo {
@@ -179,6 +194,10 @@ pub struct Report {
     /// object kind; simulator test sets only, empty otherwise).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub final_by_source: Vec<SourceErrors>,
+    /// The final model's scores on each held-out scene (several test scenes only; `final_` is
+    /// over all of them).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub final_by_scene: Vec<SceneMetrics>,
     /// Timings, seconds, and throughput.
     pub timing: serde_json::Value,
     /// Output files and sizes.
@@ -488,6 +507,23 @@ pub fn html(report: &Report, costmap_png: &[u8], top_view: &[u8]) -> String {
                 }
                 None => h.push_str("<td colspan=\"7\">no ground truth</td></tr>"),
             }
+        }
+        h.push_str("</table>");
+    }
+    if !report.final_by_scene.is_empty() {
+        h.push_str(
+            "<h3>Final model by held-out scene</h3><table><tr><th>scene</th><th>MCC</th>\
+             <th>F1</th><th>voxels</th></tr>",
+        );
+        for s in &report.final_by_scene {
+            let _ = write!(
+                h,
+                "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                esc(&s.scene),
+                f(s.metrics.mcc),
+                f(s.metrics.f1),
+                s.metrics.n
+            );
         }
         h.push_str("</table>");
     }

@@ -406,6 +406,8 @@ fn run_end_to_end_beats_a_random_model() {
         "1",
         "--minutes",
         "0.5",
+        "--test-scenes",
+        "2",
         "--config",
         cfg.to_str().unwrap(),
         "--out",
@@ -427,6 +429,53 @@ fn run_end_to_end_beats_a_random_model() {
     let v = read_json(&out.join("report.json"));
     check_report_schema(&v);
     assert_eq!(v["graph_cycles"].as_array().unwrap().len(), 3);
+    // Two held-out scenes (seeds 1001, 1002), scored together: the final confusion matrix is
+    // the sum of the scenes', the final MCC the formula's on it, and every scored voxel has a
+    // source in the by-source tallies.
+    let scenes = v["final_by_scene"].as_array().unwrap();
+    assert_eq!(scenes.len(), 2);
+    for (s, seed) in scenes.iter().zip(["seed 1001", "seed 1002"]) {
+        assert!(s["scene"].as_str().unwrap().contains(seed), "{s}");
+        assert!(v["test"]["name"].as_str().unwrap().contains(seed));
+    }
+    let count = |c: &serde_json::Value, k: &str| c[k].as_u64().unwrap() as f64;
+    let pooled: Vec<f64> = ["tp", "tn", "fp", "fn_"]
+        .iter()
+        .map(|k| scenes.iter().map(|s| count(&s["confusion"], k)).sum())
+        .collect();
+    let fin = &v["final"]["confusion"];
+    for (k, p) in ["tp", "tn", "fp", "fn_"].iter().zip(&pooled) {
+        assert_eq!(count(fin, k), *p, "final confusion {k}");
+    }
+    let [tp, tn, fp, fn_] = [pooled[0], pooled[1], pooled[2], pooled[3]];
+    let den = ((tp + fp) * (tp + fn_) * (tn + fp) * (tn + fn_)).sqrt();
+    let want = if den > 0.0 {
+        (tp * tn - fp * fn_) / den
+    } else {
+        0.0
+    };
+    let got = v["final"]["mcc"].as_f64().unwrap();
+    assert!((got - want).abs() < 1e-9, "final MCC {got} vs {want}");
+    let tallied: u64 = v["final_by_source"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["voxels"].as_u64().unwrap())
+        .sum();
+    assert_eq!(tallied, v["final"]["n"].as_u64().unwrap());
+    // So does each cycle's tally, over its own predictions.
+    for c in v["cycles"].as_array().unwrap() {
+        let by = c["by_source"].as_array().unwrap();
+        let voxels: u64 = by.iter().map(|e| e["voxels"].as_u64().unwrap()).sum();
+        let tr: u64 = by.iter().map(|e| e["tr"].as_u64().unwrap()).sum();
+        let conf = &c["confusion"];
+        assert_eq!(voxels, c["n"].as_u64().unwrap(), "cycle {c}");
+        assert_eq!(
+            tr as f64,
+            count(conf, "tp") + count(conf, "fp"),
+            "cycle {c}"
+        );
+    }
     // The self-supervised labels against the simulator's ground truth: the robot box labels
     // the ground it drove over, so TR labels fall on TR truth far more often than on NTR.
     let q = &v["graph_cycles"][2]["label_quality"];
@@ -573,6 +622,11 @@ fn bad_commands_are_one_line_exit_2() {
         "--test-seed",
     );
     assert_fails_with(&["run", "--minutes=-1"], "minutes");
+    assert_fails_with(&["run", "--test-scenes", "0", "--out", o], "--test-scenes");
+    assert_fails_with(
+        &["run", "--test-csv", "/no/such.csv", "--test-scenes", "2"],
+        "--test-scenes",
+    );
     let bad_cfg = d.join("bad.toml");
     std::fs::write(&bad_cfg, "[sim]\nbogus = 3\n").unwrap();
     assert_fails_with(

@@ -26,7 +26,7 @@ pub struct TrainArgs {
     /// Maximum epochs (early stop on the training loss).
     #[arg(long, default_value_t = 150)]
     epochs: usize,
-    /// Input features: a feature-set name (`ohm`, `occ_int_hm_mr`) or a comma-separated list.
+    /// Input features: a feature-set name (`ohm`, `ohm_ratio`, `occ_int_hm_mr`) or a comma-separated list.
     #[arg(long, default_value = "ohm")]
     features: String,
     /// Base width C of the UNet (16 offline, per the paper).

@@ -9,6 +9,7 @@
 //! leaves the last complete graph and checkpoint on disk.
 
 use std::collections::HashMap;
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::mpsc;
@@ -38,7 +39,8 @@ use crate::nav::{NavReport, NavSetup, Navigation, navigate};
 use crate::ply::{PlyColumn, PlyType, write_ply};
 use crate::recording::{Recording, read_labels};
 use crate::report::{
-    CycleRow, Metrics, Report, SourceErrors, TestInfo, html, prob_color, top_view_png, write_atomic,
+    CycleRow, Metrics, Report, SceneMetrics, SourceErrors, TestInfo, html, prob_color,
+    top_view_png, write_atomic,
 };
 use crate::source::{ReplaySource, SimSource, Source};
 
@@ -70,6 +72,10 @@ pub struct RunArgs {
     /// Seed of the held-out synthetic test scene (default: the training seed + 1000).
     #[arg(long, conflicts_with_all = ["test_recording", "test_csv"])]
     test_seed: Option<u64>,
+    /// Held-out synthetic scenes, seeds `test-seed`, `test-seed + 1`, …, scored together
+    /// (default: `[test] scenes` of the config, 1).
+    #[arg(long, conflicts_with_all = ["test_recording", "test_csv"])]
+    test_scenes: Option<usize>,
     /// Score on this recording (it must have labels.csv) instead of a synthetic scene.
     #[arg(long, conflicts_with = "test_csv")]
     test_recording: Option<PathBuf>,
@@ -103,8 +109,16 @@ fn parse_strategy(s: &str) -> std::result::Result<Strategy, String> {
 struct TestSet {
     info: TestInfo,
     samples: Vec<Sample>,
-    /// Simulator test sets: every test voxel with its source where it has a label (for the
-    /// final report by source).
+    scenes: Vec<TestScene>,
+}
+
+/// One held-out scene (or recording, or CSV) of the test set.
+struct TestScene {
+    name: String,
+    /// Its cubes in [`TestSet::samples`].
+    cubes: Range<usize>,
+    /// Simulator scenes: every test voxel with its source where it has a label (for the
+    /// report by source).
     sources: Option<(Vec<LabelledVoxel>, Vec<Option<VoxelSource>>)>,
 }
 
@@ -147,13 +161,12 @@ fn build_test_set(
 ) -> Result<TestSet> {
     let t = Instant::now();
     let res = config.map.resolution;
-    let mut sources = None;
-    let (name, voxels) = if let Some(csv) = &a.test_csv {
+    // (name, voxels, sources) per scene.
+    let mut parts = Vec::new();
+    if let Some(csv) = &a.test_csv {
         say(&format!("reading the test set {}", csv.display()));
-        (
-            format!("csv {}", csv.display()),
-            read_labelled_csv(csv, set, res)?,
-        )
+        let voxels = read_labelled_csv(csv, set, res)?;
+        parts.push((format!("csv {}", csv.display()), voxels, None));
     } else if let Some(dir) = &a.test_recording {
         say(&format!("mapping the test recording {}", dir.display()));
         let rec = Recording::open(dir)?;
@@ -170,82 +183,119 @@ fn build_test_set(
         let bar = spinner(a.quiet, "mapping the held-out set");
         front.run_to_end(&mut src)?;
         bar.finish_and_clear();
-        (
-            format!("recording {}", dir.display()),
-            graph_test_voxels(&front, |k| gt.get(k).copied()),
-        )
+        let voxels = graph_test_voxels(&front, |k| gt.get(k).copied());
+        parts.push((format!("recording {}", dir.display()), voxels, None));
     } else {
         let scene = a.test_scene.or(config.test.scene).unwrap_or(a.scene);
-        let seed = a
+        let first = a
             .test_seed
             .unwrap_or(a.seed.wrapping_add(config.test.seed_offset));
-        let sim_cfg = config.test_sim(scene, seed);
-        say(&format!(
-            "mapping the held-out test scene ({} seed {seed}, {} min)",
-            sim_cfg.scene.preset.name(),
-            config.test.minutes
-        ));
-        let mut src = SimSource::new(sim_cfg.clone())?;
-        let gt = src
-            .simulator()
-            .scene()
-            .ground_truth(res)
-            .context("test scene ground truth")?;
-        let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
-        let bar = spinner(a.quiet, "mapping the held-out set");
-        front.run_to_end(&mut src)?;
-        bar.finish_and_clear();
-        let name = format!(
-            "synthetic {} seed {seed}, {:.0} x {:.0} m, {} min",
-            sim_cfg.scene.preset.name(),
-            sim_cfg.scene.size[0],
-            sim_cfg.scene.size[1],
-            config.test.minutes
-        );
-        let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()));
-        sources = Some(voxels.iter().map(|(k, _, _)| gt.source(k)).collect());
-        (name, voxels)
-    };
-    let samples = tile(&voxels, set, CUBE_VOXELS, 0, true);
-    let labelled: usize = samples.iter().map(Sample::labelled).sum();
-    if labelled == 0 {
-        bail!("the held-out test set ({name}) has no labelled voxel");
+        let count = a.test_scenes.unwrap_or(config.test.scenes);
+        for seed in (0..count as u64).map(|i| first.wrapping_add(i)) {
+            let sim_cfg = config.test_sim(scene, seed);
+            say(&format!(
+                "mapping the held-out test scene ({} seed {seed}, {} min)",
+                sim_cfg.scene.preset.name(),
+                config.test.minutes
+            ));
+            let mut src = SimSource::new(sim_cfg.clone())?;
+            let gt = src
+                .simulator()
+                .scene()
+                .ground_truth(res)
+                .context("test scene ground truth")?;
+            let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+            let bar = spinner(a.quiet, "mapping the held-out set");
+            front.run_to_end(&mut src)?;
+            bar.finish_and_clear();
+            let name = format!(
+                "synthetic {} seed {seed}, {:.0} x {:.0} m, {} min",
+                sim_cfg.scene.preset.name(),
+                sim_cfg.scene.size[0],
+                sim_cfg.scene.size[1],
+                config.test.minutes
+            );
+            let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()));
+            let sources = voxels.iter().map(|(k, _, _)| gt.source(k)).collect();
+            parts.push((name, voxels, Some(sources)));
+        }
     }
-    let traversable = voxels.iter().filter(|v| v.2 == Some(1)).count();
+    let mut samples = Vec::new();
+    let mut scenes = Vec::with_capacity(parts.len());
+    let mut traversable = 0;
+    for (name, voxels, sources) in parts {
+        // Tiled per scene: scenes share coordinates.
+        let tiles = tile(&voxels, set, CUBE_VOXELS, 0, true);
+        if tiles.iter().map(Sample::labelled).sum::<usize>() == 0 {
+            bail!("the held-out test set ({name}) has no labelled voxel");
+        }
+        traversable += voxels.iter().filter(|v| v.2 == Some(1)).count();
+        let cubes = samples.len()..samples.len() + tiles.len();
+        samples.extend(tiles);
+        scenes.push(TestScene {
+            name,
+            cubes,
+            // The voxels themselves are needed only with sources (moved, not copied).
+            sources: sources.map(|of| (voxels, of)),
+        });
+    }
+    let labelled: usize = samples.iter().map(Sample::labelled).sum();
+    let names: Vec<&str> = scenes.iter().map(|s| s.name.as_str()).collect();
     Ok(TestSet {
         info: TestInfo {
-            name,
+            name: names.join("; "),
             voxels: labelled,
             traversable,
             cubes: samples.len(),
             build_s: t.elapsed().as_secs_f64(),
         },
         samples,
-        // The voxels themselves are needed only with sources (moved, not copied).
-        sources: sources.map(|of| (voxels, of)),
+        scenes,
     })
 }
 
-/// The final model's held-out predictions tallied by voxel source (see [`SourceErrors`]).
+/// A model's held-out predictions on the simulator scenes tallied by voxel source (see
+/// [`SourceErrors`]); empty without simulator scenes.
 fn errors_by_source(
     model: &Ensemble,
     set: &FeatureSet,
-    voxels: &[LabelledVoxel],
-    sources: &[Option<VoxelSource>],
+    scenes: &[TestScene],
     threshold: f32,
 ) -> Result<Vec<SourceErrors>> {
-    // The same cubes as the scored samples, so the predictions are the scored ones.
-    let input: Vec<_> = voxels.iter().map(|(k, v, _)| (*k, *v)).collect();
-    let p = predict_voxels(model, &input, set, CUBE_VOXELS)?;
-    Ok(SourceErrors::tally(
-        voxels
-            .iter()
-            .zip(sources)
-            .zip(p)
-            .filter_map(|(((_, _, label), source), p)| {
+    let mut rows = Vec::new();
+    for (voxels, sources) in scenes.iter().filter_map(|s| s.sources.as_ref()) {
+        // The same cubes as the scored samples, so the predictions are the scored ones.
+        let input: Vec<_> = voxels.iter().map(|(k, v, _)| (*k, *v)).collect();
+        let p = predict_voxels(model, &input, set, CUBE_VOXELS)?;
+        rows.extend(voxels.iter().zip(sources).zip(p).filter_map(
+            |(((_, _, label), source), p)| {
                 Some((source.as_ref()?.name(), (*label)?, p >= threshold))
-            }),
-    ))
+            },
+        ));
+    }
+    Ok(SourceErrors::tally(rows))
+}
+
+/// The final model's scores on each held-out scene (empty for a single scene: the final
+/// scores are its).
+fn scores_by_scene(
+    model: &Ensemble,
+    samples: &[Sample],
+    scenes: &[TestScene],
+    threshold: f32,
+) -> Result<Vec<SceneMetrics>> {
+    if scenes.len() < 2 {
+        return Ok(Vec::new());
+    }
+    scenes
+        .iter()
+        .map(|s| {
+            Ok(SceneMetrics {
+                scene: s.name.clone(),
+                metrics: metrics(&score(model, &samples[s.cubes.clone()], threshold)?),
+            })
+        })
+        .collect()
 }
 
 /// A published model to score.
@@ -283,6 +333,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             .as_ref()
             .map_or_else(|| "[nav]".to_string(), |p| p.display().to_string())
     })?;
+    if a.test_scenes.unwrap_or(config.test.scenes) == 0 {
+        bail!("--test-scenes / test.scenes 0: must be at least 1");
+    }
     let resumed = if a.resume {
         let path = a.out.join("graph.og");
         if !path.exists() {
@@ -398,9 +451,12 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let learner = OnlineLearner::spawn(config.online.clone(), names.clone(), base, &device)?;
     let model_dir = a.out.join("model");
     let test_samples = Arc::new(test.samples);
+    let test_scenes = Arc::new(test.scenes);
     let (job_tx, job_rx) = mpsc::channel::<EvalJob>();
     let evaluator = {
         let samples = test_samples.clone();
+        let scenes = test_scenes.clone();
+        let set = set.clone();
         let model_dir = model_dir.clone();
         let threshold = config.threshold;
         std::thread::Builder::new().name("evaluator".into()).spawn(
@@ -410,17 +466,20 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                 for job in job_rx {
                     let t = Instant::now();
                     let s = score(&job.model, &samples, threshold)?;
+                    let by_source = errors_by_source(&job.model, &set, &scenes, threshold)?;
                     if let Some(m) = job.model.members.first() {
                         m.save(&model_dir)?;
                     }
                     eval_s += t.elapsed().as_secs_f64();
-                    rows.push(CycleRow::new(
+                    let mut row = CycleRow::new(
                         &job.report,
                         job.t_s,
                         job.nodes,
                         Some(&s),
                         wall.elapsed().as_secs_f64(),
-                    ));
+                    );
+                    row.by_source = by_source;
+                    rows.push(row);
                 }
                 Ok((rows, eval_s))
             },
@@ -644,12 +703,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         }
     };
     let final_scores = score(&final_model, &test_samples, config.threshold)?;
-    let final_by_source = match &test.sources {
-        Some((voxels, sources)) => {
-            errors_by_source(&final_model, &set, voxels, sources, config.threshold)?
-        }
-        None => Vec::new(),
-    };
+    let final_by_source = errors_by_source(&final_model, &set, &test_scenes, config.threshold)?;
+    let final_by_scene =
+        scores_by_scene(&final_model, &test_samples, &test_scenes, config.threshold)?;
     if let Some(m) = final_model.members.first() {
         m.save(&model_dir)?;
     }
@@ -712,6 +768,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         graph_cycles,
         final_: metrics(&final_scores),
         final_by_source,
+        final_by_scene,
         timing,
         outputs: json!({
             "model": model_dir,
