@@ -209,28 +209,32 @@ fn weights(net: &trav_net::TravUNet) -> Vec<Vec<f64>> {
     v.0
 }
 
+/// A trainer of the small net (same initial weights and seeds every call) on `refs`' scaler.
+fn twin_trainer(refs: &[&Sample], cfg: TrainConfig) -> trav_net::Trainer {
+    let device = default_cpu_device();
+    let net_cfg = small_net();
+    let scaler = trav_net::StandardScaler::fit(refs.iter().copied(), 2).unwrap();
+    trav_net::Trainer::new(
+        net_cfg.try_init(&device).unwrap(),
+        net_cfg,
+        scaler,
+        cfg,
+        &device,
+    )
+    .unwrap()
+}
+
 #[test]
 fn ema_model_is_the_moving_average_of_the_raw_weights() {
-    use trav_net::{StandardScaler, Trainer};
-    let device = default_cpu_device();
     let data: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 8)).collect();
     let refs: Vec<&Sample> = data.iter().collect();
-    let net_cfg = small_net();
-    let scaler = StandardScaler::fit(refs.iter().copied(), 2).unwrap();
     let decay = 0.8;
     let trainer = |ema_decay: f64| {
         let cfg = TrainConfig {
             ema_decay,
             ..fast_train()
         };
-        Trainer::new(
-            net_cfg.try_init(&device).unwrap(),
-            net_cfg.clone(),
-            scaler.clone(),
-            cfg,
-            &device,
-        )
-        .unwrap()
+        twin_trainer(&refs, cfg)
     };
     // Same seeds and data: the raw trainer follows the averaging trainer's raw weights.
     let (mut raw, mut avg) = (trainer(0.0), trainer(decay));
@@ -278,26 +282,15 @@ fn ema_model_is_the_moving_average_of_the_raw_weights() {
 
 #[test]
 fn swa_model_is_the_mean_of_the_raw_weights_after_the_start_step() {
-    use trav_net::{StandardScaler, Trainer};
-    let device = default_cpu_device();
     let data: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 8)).collect();
     let refs: Vec<&Sample> = data.iter().collect();
-    let net_cfg = small_net();
-    let scaler = StandardScaler::fit(refs.iter().copied(), 2).unwrap();
     let start = 2;
     let trainer = |swa_start_steps: Option<usize>| {
         let cfg = TrainConfig {
             swa_start_steps,
             ..fast_train()
         };
-        Trainer::new(
-            net_cfg.try_init(&device).unwrap(),
-            net_cfg.clone(),
-            scaler.clone(),
-            cfg,
-            &device,
-        )
-        .unwrap()
+        twin_trainer(&refs, cfg)
     };
     let (mut raw, mut avg) = (trainer(None), trainer(Some(start)));
     // The raw weights after each step, kept to average them directly (not by a recurrence).

@@ -269,18 +269,15 @@ impl FeatureSet {
     /// does not.
     pub fn ohm_ratio() -> Self {
         use FeatureName as F;
-        Self::new(vec![
-            F::Permeability,
-            F::OccupancyLogProbability,
-            F::IntensityMean,
-            F::IntensityCovariance,
-            F::CovarianceXxSqrt,
-            F::CovarianceXySqrt,
-            F::CovarianceXzSqrt,
-            F::CovarianceYySqrt,
-            F::CovarianceYzSqrt,
-            F::CovarianceZzSqrt,
-        ])
+        let counts = [F::HitCount, F::MissCount, F::MeanCount];
+        let mut names = vec![F::Permeability];
+        names.extend(
+            Self::ohm()
+                .names
+                .into_iter()
+                .filter(|n| !counts.contains(n)),
+        );
+        Self::new(names)
     }
 
     /// Parses a set name (`occ_int_hm_mr`, `ohm`, `ohm_ratio`) or a comma-separated list of
