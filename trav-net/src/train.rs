@@ -292,39 +292,39 @@ impl Trainer {
             .unwrap_or(f64::NAN);
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         let net = self.optim.step(lr, net, grads);
-        let averaged = self.averaging().then(|| self.averaged(&net));
+        let averaged = self.averaged(&net);
         self.net = Some(net);
         self.steps_done += 1;
-        if let Some(ema) = averaged {
-            self.ema = Some(ema?);
-        }
+        self.ema = averaged?;
         Ok(Some(value))
     }
 
-    /// The moving average after a step to `net` (the first: `net`'s weights). It lives on the
-    /// plain (non-autodiff) device: `valid()` gives plain tensors and batch-norm running
-    /// statistics that are synced and the copy's own (burn's `clone` shares them, and training
-    /// forwards and `map` update them in place). On error the average is dropped (the next step
-    /// starts a new one).
-    fn averaged(&mut self, net: &TravUNet) -> Result<TravUNet> {
+    /// The weight average after a step to `net` (the first: `net`'s weights); `None` when
+    /// nothing is averaged (off, or before the SWA start: the raw weights are published). It
+    /// lives on the plain (non-autodiff) device: `valid()` gives plain tensors and batch-norm
+    /// running statistics that are synced and the copy's own (burn's `clone` shares them, and
+    /// training forwards and `map` update them in place). On error the average is dropped (the
+    /// next step starts a new one).
+    fn averaged(&mut self, net: &TravUNet) -> Result<Option<TravUNet>> {
         // `net` holds the weights after step `n + 1`.
         let n = self.steps_done;
         let keep = match self.config.swa_start_steps {
             // The mean of the `c` weights after steps `s + 1 ..= n + 1`: the previous mean
-            // (of c − 1) keeps (c − 1) / c; none before `s + 1`.
-            Some(s) if n < s => 0.0,
+            // (of c − 1) keeps (c − 1) / c.
+            Some(s) if n < s => return Ok(None),
             Some(s) => {
                 let c = (n + 1 - s) as f64;
                 (c - 1.0) / c
             }
-            None => {
+            None if self.config.ema_decay > 0.0 => {
                 let n = n as f64;
                 self.config.ema_decay.min((1.0 + n) / (10.0 + n))
             }
+            None => return Ok(None),
         };
         let current = net.valid();
         let Some(ema) = self.ema.take().filter(|_| keep > 0.0) else {
-            return Ok(current);
+            return Ok(Some(current));
         };
         let mut blend = Blend::towards(&current, keep);
         let ema = ema.map(&mut blend);
@@ -337,13 +337,7 @@ impl Trainer {
                 ),
             });
         }
-        Ok(ema)
-    }
-
-    /// Whether the published weights are an average ([`TrainConfig::ema_decay`] or
-    /// [`TrainConfig::swa_start_steps`]).
-    fn averaging(&self) -> bool {
-        self.config.ema_decay > 0.0 || self.config.swa_start_steps.is_some()
+        Ok(Some(ema))
     }
 
     /// Optimiser steps this trainer has taken over its lifetime (every `fit` and `step`).

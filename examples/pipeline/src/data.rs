@@ -43,6 +43,20 @@ pub fn tile(
     min_voxels: usize,
     need_label: bool,
 ) -> Vec<Sample> {
+    tile_indexed(voxels, set, cube, min_voxels, need_label)
+        .into_iter()
+        .map(|(s, _)| s)
+        .collect()
+}
+
+/// [`tile`], with each sample's rows: the indices into `voxels` of its voxels, in its order.
+pub fn tile_indexed(
+    voxels: &[LabelledVoxel],
+    set: &FeatureSet,
+    cube: i32,
+    min_voxels: usize,
+    need_label: bool,
+) -> Vec<(Sample, Vec<usize>)> {
     let cubes = group_by_cube(voxels.iter().map(|(k, _, _)| k), cube);
     let names = set.names();
     let mut out = Vec::with_capacity(cubes.len());
@@ -55,7 +69,7 @@ pub fn tile(
             labels: Vec::with_capacity(rows.len()),
             mask: Vec::with_capacity(rows.len()),
         };
-        for i in rows {
+        for &i in &rows {
             let (k, v, l) = &voxels[i];
             s.coords.push([k.x - o[0], k.y - o[1], k.z - o[2]]);
             s.features.extend(names.iter().map(|&f| v.feature(f)));
@@ -63,7 +77,7 @@ pub fn tile(
             s.mask.push(l.is_some());
         }
         if s.len() >= min_voxels && (!need_label || s.labelled() > 0) {
-            out.push(s);
+            out.push((s, rows));
         }
     }
     out

@@ -183,8 +183,8 @@ pub struct NavConfig {
     pub bump_memory: bool,
     /// See [`bump_memory`](Self::bump_memory), metres. 1 m: the obstacles a learned costmap
     /// misses are mostly dense bushes up to 0.9 m in radius, and a smaller disc sent the robot
-    /// into the same bush again (measured over 45 goals: 0.5 m reached 21, 1 m 31; see
-    /// examples/pipeline/README.md).
+    /// into the same bush again (measured over 45 goals with `ohm` models: 0.5 m reached 21,
+    /// 1 m 31; see examples/pipeline/README.md).
     pub bump_radius_m: f64,
     /// Lidar columns per sweep while navigating (`None`: the run's).
     pub lidar_columns: Option<usize>,

@@ -24,15 +24,15 @@ use nalgebra::Point3;
 use ograph::VoxelFilter;
 use serde_json::json;
 use trav_net::{
-    CycleMode, CycleReport, Ensemble, InitSource, OnlineLearner, OnlineSample, Sample, Strategy,
-    TravModel, default_cpu_device,
+    ConfusionMatrix, CycleMode, CycleReport, Ensemble, InitSource, OnlineLearner, OnlineSample,
+    Sample, Strategy, TravModel, default_cpu_device,
 };
 use voxmap::{FeatureSet, VoxelKey};
 
 use crate::config::{RunConfig, SceneArg};
 use crate::data::{
     CUBE_VOXELS, LabelledVoxel, feature_names, from_graph_sample, predict_voxels,
-    read_labelled_csv, score, tile,
+    read_labelled_csv, score, tile_indexed,
 };
 use crate::frontend::{FrontEnd, GraphCycle, LabelQuality, Prequential, Truth};
 use crate::nav::{NavReport, NavSetup, Navigation, navigate};
@@ -117,9 +117,9 @@ struct TestScene {
     name: String,
     /// Its cubes in [`TestSet::samples`].
     cubes: Range<usize>,
-    /// Simulator scenes: every test voxel with its source where it has a label (for the
+    /// Simulator scenes: per cube, the source of each voxel in the cube's order (for the
     /// report by source).
-    sources: Option<(Vec<LabelledVoxel>, Vec<Option<VoxelSource>>)>,
+    sources: Option<Vec<Vec<Option<&'static str>>>>,
 }
 
 /// The test voxels of a front end's graph: every voxel with lidar returns (what the
@@ -216,7 +216,7 @@ fn build_test_set(
                 config.test.minutes
             );
             let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()));
-            let sources = voxels.iter().map(|(k, _, _)| gt.source(k)).collect();
+            let sources: Vec<_> = voxels.iter().map(|(k, _, _)| gt.source(k)).collect();
             parts.push((name, voxels, Some(sources)));
         }
     }
@@ -225,18 +225,23 @@ fn build_test_set(
     let mut traversable = 0;
     for (name, voxels, sources) in parts {
         // Tiled per scene: scenes share coordinates.
-        let tiles = tile(&voxels, set, CUBE_VOXELS, 0, true);
-        if tiles.iter().map(Sample::labelled).sum::<usize>() == 0 {
+        let tiles = tile_indexed(&voxels, set, CUBE_VOXELS, 0, true);
+        if tiles.iter().map(|(s, _)| s.labelled()).sum::<usize>() == 0 {
             bail!("the held-out test set ({name}) has no labelled voxel");
         }
         traversable += voxels.iter().filter(|v| v.2 == Some(1)).count();
         let cubes = samples.len()..samples.len() + tiles.len();
-        samples.extend(tiles);
+        let sources = sources.map(|of: Vec<Option<VoxelSource>>| {
+            tiles
+                .iter()
+                .map(|(_, rows)| rows.iter().map(|&i| of[i].map(|s| s.name())).collect())
+                .collect()
+        });
+        samples.extend(tiles.into_iter().map(|(s, _)| s));
         scenes.push(TestScene {
             name,
             cubes,
-            // The voxels themselves are needed only with sources (moved, not copied).
-            sources: sources.map(|of| (voxels, of)),
+            sources,
         });
     }
     let labelled: usize = samples.iter().map(Sample::labelled).sum();
@@ -254,48 +259,52 @@ fn build_test_set(
     })
 }
 
-/// A model's held-out predictions on the simulator scenes tallied by voxel source (see
-/// [`SourceErrors`]); empty without simulator scenes.
-fn errors_by_source(
-    model: &Ensemble,
-    set: &FeatureSet,
-    scenes: &[TestScene],
-    threshold: f32,
-) -> Result<Vec<SourceErrors>> {
-    let mut rows = Vec::new();
-    for (voxels, sources) in scenes.iter().filter_map(|s| s.sources.as_ref()) {
-        // The same cubes as the scored samples, so the predictions are the scored ones.
-        let input: Vec<_> = voxels.iter().map(|(k, v, _)| (*k, *v)).collect();
-        let p = predict_voxels(model, &input, set, CUBE_VOXELS)?;
-        rows.extend(voxels.iter().zip(sources).zip(p).filter_map(
-            |(((_, _, label), source), p)| {
-                Some((source.as_ref()?.name(), (*label)?, p >= threshold))
-            },
-        ));
-    }
-    Ok(SourceErrors::tally(rows))
+/// A model's scores on the held-out set: over all of it, by voxel source (simulator scenes),
+/// and by scene (empty for a single scene: the pooled scores are its). One prediction per cube.
+struct Evaluation {
+    scores: trav_net::Scores,
+    by_source: Vec<SourceErrors>,
+    by_scene: Vec<SceneMetrics>,
 }
 
-/// The final model's scores on each held-out scene (empty for a single scene: the final
-/// scores are its).
-fn scores_by_scene(
+fn evaluate(
     model: &Ensemble,
     samples: &[Sample],
     scenes: &[TestScene],
     threshold: f32,
-) -> Result<Vec<SceneMetrics>> {
-    if scenes.len() < 2 {
-        return Ok(Vec::new());
+) -> Result<Evaluation> {
+    let mut total = ConfusionMatrix::default();
+    let mut rows = Vec::new();
+    let mut by_scene = Vec::with_capacity(scenes.len());
+    for scene in scenes {
+        let mut cm = ConfusionMatrix::default();
+        for (j, s) in samples[scene.cubes.clone()].iter().enumerate() {
+            let p = model.predict(&s.coords, &s.features)?.mean;
+            cm = cm.merge(&ConfusionMatrix::from_predictions(
+                &p, &s.labels, &s.mask, threshold,
+            )?);
+            if let Some(of) = &scene.sources {
+                let of = &of[j];
+                rows.extend((0..p.len()).filter_map(|i| {
+                    let source = of[i].filter(|_| s.mask[i])?;
+                    Some((source, u8::from(s.labels[i] >= 0.5), p[i] >= threshold))
+                }));
+            }
+        }
+        total = total.merge(&cm);
+        by_scene.push(SceneMetrics {
+            scene: scene.name.clone(),
+            metrics: metrics(&cm.into()),
+        });
     }
-    scenes
-        .iter()
-        .map(|s| {
-            Ok(SceneMetrics {
-                scene: s.name.clone(),
-                metrics: metrics(&score(model, &samples[s.cubes.clone()], threshold)?),
-            })
-        })
-        .collect()
+    if by_scene.len() < 2 {
+        by_scene.clear();
+    }
+    Ok(Evaluation {
+        scores: total.into(),
+        by_source: SourceErrors::tally(rows),
+        by_scene,
+    })
 }
 
 /// A published model to score.
@@ -456,7 +465,6 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let evaluator = {
         let samples = test_samples.clone();
         let scenes = test_scenes.clone();
-        let set = set.clone();
         let model_dir = model_dir.clone();
         let threshold = config.threshold;
         std::thread::Builder::new().name("evaluator".into()).spawn(
@@ -465,8 +473,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                 let mut eval_s = 0.0;
                 for job in job_rx {
                     let t = Instant::now();
-                    let s = score(&job.model, &samples, threshold)?;
-                    let by_source = errors_by_source(&job.model, &set, &scenes, threshold)?;
+                    let e = evaluate(&job.model, &samples, &scenes, threshold)?;
                     if let Some(m) = job.model.members.first() {
                         m.save(&model_dir)?;
                     }
@@ -475,10 +482,10 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                         &job.report,
                         job.t_s,
                         job.nodes,
-                        Some(&s),
+                        Some(&e.scores),
                         wall.elapsed().as_secs_f64(),
                     );
-                    row.by_source = by_source;
+                    row.by_source = e.by_source;
                     rows.push(row);
                 }
                 Ok((rows, eval_s))
@@ -702,10 +709,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             Arc::new(random)
         }
     };
-    let final_scores = score(&final_model, &test_samples, config.threshold)?;
-    let final_by_source = errors_by_source(&final_model, &set, &test_scenes, config.threshold)?;
-    let final_by_scene =
-        scores_by_scene(&final_model, &test_samples, &test_scenes, config.threshold)?;
+    let final_eval = evaluate(&final_model, &test_samples, &test_scenes, config.threshold)?;
     if let Some(m) = final_model.members.first() {
         m.save(&model_dir)?;
     }
@@ -766,9 +770,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         random_model: metrics(&random_scores),
         cycles: rows,
         graph_cycles,
-        final_: metrics(&final_scores),
-        final_by_source,
-        final_by_scene,
+        final_: metrics(&final_eval.scores),
+        final_by_source: final_eval.by_source,
+        final_by_scene: final_eval.by_scene,
         timing,
         outputs: json!({
             "model": model_dir,
