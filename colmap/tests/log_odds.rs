@@ -1,8 +1,11 @@
-//! The Bayesian filter against its closed form, regions and windows against brute force.
+//! The Bayesian filter against its closed form, regions and windows against brute force, state
+//! boxes against corners computed by hand.
 
 use approx::assert_relative_eq;
-use colmap::na::{Isometry3, Point3};
-use colmap::{ColMapConfig, KeyRange, Label, OrientedBox, StateLog, TimeWindow, VoxelKey, logit};
+use colmap::na::{Isometry3, Point3, Translation3, UnitQuaternion};
+use colmap::{
+    ColMapConfig, KeyRange, Label, OrientedBox, RobotState, StateLog, TimeWindow, VoxelKey, logit,
+};
 
 use crate::common::pose_xyz_yaw;
 
@@ -213,10 +216,99 @@ fn states_in_window_are_a_binary_searched_slice() {
             .collect();
         assert_eq!(slice, brute.as_slice());
     }
-    let s = log.states()[0];
-    let obb = log.state_box(&s);
-    assert_eq!(
-        obb,
-        OrientedBox::from_state(&s.pose, &log.config().robot_box)
+}
+
+/// The eight corners of the box `min..max` of `base_link`, placed in the world by the pose
+/// `(x, y, z, roll, pitch, yaw)`: `R = Rz(yaw)·Ry(pitch)·Rx(roll)` written out here, not taken
+/// from nalgebra or colmap.
+fn corners_by_hand(min: [f64; 3], max: [f64; 3], pose: [f64; 6]) -> Vec<[f64; 3]> {
+    let [tx, ty, tz, roll, pitch, yaw] = pose;
+    let (sr, cr) = roll.sin_cos();
+    let (sp, cp) = pitch.sin_cos();
+    let (sy, cy) = yaw.sin_cos();
+    let r = [
+        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+        [-sp, cp * sr, cp * cr],
+    ];
+    let mut out = Vec::new();
+    for x in [min[0], max[0]] {
+        for y in [min[1], max[1]] {
+            for z in [min[2], max[2]] {
+                let c = [x, y, z];
+                let row = |i: usize| r[i][0] * c[0] + r[i][1] * c[1] + r[i][2] * c[2];
+                out.push([row(0) + tx, row(1) + ty, row(2) + tz]);
+            }
+        }
+    }
+    out
+}
+
+/// The world corners of an oriented box, from its pose and half extents.
+fn corners_of(obb: &OrientedBox) -> Vec<[f64; 3]> {
+    let h = obb.half_extents;
+    let mut out = Vec::new();
+    for sx in [-1.0, 1.0] {
+        for sy in [-1.0, 1.0] {
+            for sz in [-1.0, 1.0] {
+                let p = obb.pose * Point3::new(sx * h.x, sy * h.y, sz * h.z);
+                out.push([p.x, p.y, p.z]);
+            }
+        }
+    }
+    out
+}
+
+fn assert_same_corners(got: &[[f64; 3]], want: &[[f64; 3]], what: &str) {
+    assert_eq!(got.len(), 8);
+    for w in want {
+        let nearest = got
+            .iter()
+            .map(|g| (0..3).map(|i| (g[i] - w[i]).abs()).fold(0.0, f64::max))
+            .fold(f64::INFINITY, f64::min);
+        assert!(nearest < 1e-12, "{what}: corner {w:?} not in {got:?}");
+    }
+}
+
+#[test]
+fn state_boxes_are_the_design_boxes_placed_by_the_pose() {
+    // DESIGN.md §4, base_link (x forward, y left, z up), metres.
+    let robot_box = ([-0.8, -0.35, -0.5], [0.2, 0.35, 0.8]);
+    let collision_box = ([0.1, -0.35, -0.5], [0.4, 0.35, 0.8]);
+    let pose = [1.2, -0.7, 0.3, 0.1, -0.2, 0.9];
+    let iso = Isometry3::from_parts(
+        Translation3::new(pose[0], pose[1], pose[2]),
+        UnitQuaternion::from_euler_angles(pose[3], pose[4], pose[5]),
     );
+    for clearance in [0.0, 0.15] {
+        let config = ColMapConfig {
+            collision_ground_clearance_m: clearance,
+            ..Default::default()
+        };
+        let log = config.build().unwrap();
+        let free = log.state_box(&RobotState::new(0.0, iso, false));
+        assert_same_corners(
+            &corners_of(&free),
+            &corners_by_hand(robot_box.0, robot_box.1, pose),
+            "robot box",
+        );
+        // The clearance lifts only the collision box's bottom face.
+        let (mut lo, hi) = collision_box;
+        lo[2] += clearance;
+        let hit = log.state_box(&RobotState::new(0.0, iso, true));
+        assert_same_corners(
+            &corners_of(&hit),
+            &corners_by_hand(lo, hi, pose),
+            &format!("collision box, clearance {clearance}"),
+        );
+        // The centre of the robot box, (-0.3, 0, 0.15) in base_link, and its half sizes.
+        let centre = corners_by_hand([-0.3, 0.0, 0.15], [-0.3, 0.0, 0.15], pose)[0];
+        let t = free.pose.translation.vector;
+        assert_relative_eq!(t.x, centre[0], epsilon = 1e-12);
+        assert_relative_eq!(t.y, centre[1], epsilon = 1e-12);
+        assert_relative_eq!(t.z, centre[2], epsilon = 1e-12);
+        assert_relative_eq!(free.half_extents.x, 0.5, epsilon = 1e-12);
+        assert_relative_eq!(free.half_extents.y, 0.35, epsilon = 1e-12);
+        assert_relative_eq!(free.half_extents.z, 0.65, epsilon = 1e-12);
+    }
 }

@@ -95,7 +95,29 @@ pub enum CostmapError {
     },
     /// The PNG encoder failed.
     #[error("PNG encoding failed: {0}")]
-    Png(#[from] png::EncodingError),
+    Png(#[source] PngError),
+}
+
+/// An error of the PNG encoder (its source is the encoder's own error type).
+#[derive(Debug)]
+pub struct PngError(png::EncodingError);
+
+impl std::fmt::Display for PngError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+impl std::error::Error for PngError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
+impl From<png::EncodingError> for CostmapError {
+    fn from(e: png::EncodingError) -> Self {
+        Self::Png(PngError(e))
+    }
 }
 
 /// The crate's result type.

@@ -90,6 +90,88 @@ pub const NEIGHBOURS: [(i64, i64); 8] = [
     (-1, -1),
 ];
 
+/// The cell one planner move `(dx, dy)` from `(col, row)` leads to, if the move is allowed:
+/// inside the grid, onto a passable cell, and for a diagonal without corner cutting only when
+/// both orthogonal cells it passes between are passable. The one neighbour rule of
+/// [`plan_on_grid`] and [`reachable_cells`].
+fn step_to(
+    cols: usize,
+    rows: usize,
+    (col, row): (i64, i64),
+    (dx, dy): (i64, i64),
+    config: &PlannerConfig,
+    passable: impl Fn(usize) -> bool,
+) -> Option<usize> {
+    let (x, y) = (col + dx, row + dy);
+    if x < 0 || y < 0 || x >= cols as i64 || y >= rows as i64 {
+        return None;
+    }
+    let j = y as usize * cols + x as usize;
+    if !passable(j) {
+        return None;
+    }
+    if dx != 0 && dy != 0 && !config.allow_corner_cutting {
+        let a = row as usize * cols + x as usize;
+        let b = y as usize * cols + col as usize;
+        if !passable(a) || !passable(b) {
+            return None;
+        }
+    }
+    Some(j)
+}
+
+/// The cells [`plan_on_grid`] can reach from `start` (by breadth-first search with its moves):
+/// `true` per cell, row-major. Passable cells are those with a finite cost ≥ 0, and unknown
+/// (NaN) cells when `config.unknown_cost` is set.
+///
+/// # Errors
+/// [`CostmapError::GridShape`] when `grid.len() != cols · rows` or `start` is outside.
+///
+/// # Examples
+/// ```
+/// use costmap::{PlannerConfig, reachable_cells};
+/// // A wall across a 3 x 3 grid's middle row: the top row is out of reach.
+/// let inf = f32::INFINITY;
+/// let grid = [1.0, 1.0, 1.0, inf, inf, inf, 1.0, 1.0, 1.0];
+/// let seen = reachable_cells(&grid, 3, 3, (0, 0), &PlannerConfig::default()).unwrap();
+/// assert_eq!(seen.iter().filter(|s| **s).count(), 3);
+/// ```
+pub fn reachable_cells(
+    grid: &[f32],
+    cols: usize,
+    rows: usize,
+    start: (usize, usize),
+    config: &PlannerConfig,
+) -> Result<Vec<bool>> {
+    if grid.len() != cols.saturating_mul(rows) || start.0 >= cols || start.1 >= rows {
+        return Err(CostmapError::GridShape {
+            len: grid.len(),
+            cols,
+            rows,
+        });
+    }
+    let passable = |k: usize| {
+        let c = grid[k];
+        (c.is_finite() && c >= 0.0) || (c.is_nan() && config.unknown_cost.is_some())
+    };
+    let mut seen = vec![false; grid.len()];
+    let mut queue = std::collections::VecDeque::new();
+    seen[start.1 * cols + start.0] = true;
+    queue.push_back(start);
+    while let Some((c, r)) = queue.pop_front() {
+        for d in NEIGHBOURS {
+            let Some(j) = step_to(cols, rows, (c as i64, r as i64), d, config, passable) else {
+                continue;
+            };
+            if !seen[j] {
+                seen[j] = true;
+                queue.push_back((j % cols, j / cols));
+            }
+        }
+    }
+    Ok(seen)
+}
+
 /// Shortest path by A* on a row-major cost grid (`costs[row · cols + col]`, `+inf` impassable,
 /// NaN unknown) with cells `resolution` metres wide; see [`PlannerConfig`] for the step cost.
 ///
@@ -215,11 +297,10 @@ pub fn plan_on_grid(
         let (col, row) = ((i % cols) as i64, (i / cols) as i64);
         let here = passable_cost(i);
         for (dx, dy) in NEIGHBOURS {
-            let (x, y) = (col + dx, row + dy);
-            if x < 0 || y < 0 || x >= cols as i64 || y >= rows as i64 {
+            let passable = |k: usize| passable_cost(k).is_some();
+            let Some(j) = step_to(cols, rows, (col, row), (dx, dy), config, passable) else {
                 continue;
-            }
-            let j = y as usize * cols + x as usize;
+            };
             if closed[j] {
                 continue;
             }
@@ -227,13 +308,6 @@ pub fn plan_on_grid(
                 continue;
             };
             let diagonal = dx != 0 && dy != 0;
-            if diagonal && !config.allow_corner_cutting {
-                let a = row as usize * cols + x as usize;
-                let b = y as usize * cols + col as usize;
-                if passable_cost(a).is_none() || passable_cost(b).is_none() {
-                    continue;
-                }
-            }
             let length = if diagonal {
                 resolution * std::f64::consts::SQRT_2
             } else {

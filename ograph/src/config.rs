@@ -47,7 +47,8 @@ impl VoxelFilter {
     }
 }
 
-/// Every parameter of the online data graph; `Default` gives the DESIGN.md §4 values.
+/// Every parameter of the online data graph. `Default` is the configuration the project
+/// measured best; [`OGraphConfig::paper`] gives the paper's (DESIGN.md §4) values.
 ///
 /// # Examples
 /// ```
@@ -128,9 +129,9 @@ impl Default for OGraphConfig {
             snapshot_margin_m: 0.5,
             voxel_filter: VoxelFilter::WithReturns,
             robot_reach_m: 1.5,
-            sample_filter: None,
-            ntr_growth_m: 0.0,
-            ntr_growth_max_permeability: 1.0,
+            sample_filter: Some(VoxelFilter::WithReturns),
+            ntr_growth_m: 0.5,
+            ntr_growth_max_permeability: 0.5,
             cube_voxels: 32,
             min_cube_voxels: 100,
             min_labelled_voxels: 1,
@@ -141,6 +142,32 @@ impl Default for OGraphConfig {
 }
 
 impl OGraphConfig {
+    /// The paper's values (DESIGN.md §4). They differ from `Default` in three fields:
+    /// - `sample_filter: None`: training cubes hold every labelled voxel, the free space
+    ///   inside the robot boxes included (80 % of them in the pipeline's default run), not only
+    ///   the voxels with returns an estimator sees in a live map (default
+    ///   `Some(VoxelFilter::WithReturns)`: the held-out MCC of the default run rose from 0.27 to
+    ///   0.72 with it);
+    /// - `ntr_growth_m: 0.0` and `ntr_growth_max_permeability: 1.0`: no object-level NTR
+    ///   growth (default 0.5 m through voxels of permeability ≤ 0.5: correct NTR labels 1202 →
+    ///   2461, label MCC 0.77 → 0.80 on the default run).
+    ///
+    /// # Examples
+    /// ```
+    /// let paper = ograph::OGraphConfig::paper();
+    /// assert_eq!(paper.sample_filter, None);
+    /// assert_eq!(paper.ntr_growth_m, 0.0);
+    /// assert_eq!(ograph::OGraphConfig::default().ntr_growth_m, 0.5);
+    /// ```
+    pub fn paper() -> Self {
+        Self {
+            sample_filter: None,
+            ntr_growth_m: 0.0,
+            ntr_growth_max_permeability: 1.0,
+            ..Self::default()
+        }
+    }
+
     /// The padded cylinder radius of a node's submap, metres.
     pub fn region_radius_m(&self) -> f64 {
         self.radius_m + self.padding_m

@@ -8,7 +8,8 @@ use crate::common::{in_cylinder, run_cycles, setup};
 
 #[test]
 fn cubes_hold_the_submap_inside_the_cube_with_its_features_and_labels() {
-    let config = OGraphConfig::default();
+    // The paper's config: no sample filter, so a cube holds the whole submap inside it.
+    let config = OGraphConfig::paper();
     let (mut log, mut buffer, mut graph) = setup(&config);
     run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 40.0);
     for set in [
@@ -152,7 +153,8 @@ fn thresholds_and_change_flags() {
 
 #[test]
 fn a_sample_filter_keeps_exactly_the_voxels_it_passes() {
-    let config = OGraphConfig::default();
+    // Unfiltered first (the paper's config), then the filter set on a copy.
+    let config = OGraphConfig::paper();
     let (mut log, mut buffer, mut graph) = setup(&config);
     run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 40.0);
     let set = FeatureSet::ohm();

@@ -6,8 +6,8 @@ use std::sync::Arc;
 use criterion::{Criterion, criterion_group, criterion_main};
 use trav_net::burn::tensor::{Tensor, TensorData};
 use trav_net::{
-    CoordSet, DeviceKernelMap, Par, fast_conv_backward, fast_conv_forward, fast_submanifold_conv,
-    plane_coords, submanifold_conv,
+    CoordSet, DeviceKernelMap, Parallelism, fast_conv_backward, fast_conv_forward,
+    fast_submanifold_conv, plane_coords, submanifold_conv,
 };
 
 fn bench(c: &mut Criterion) {
@@ -58,10 +58,10 @@ fn bench(c: &mut Criterion) {
     });
     g.bench_function("fast", |b| {
         b.iter(|| {
-            let y = fast_conv_forward(&map, &x, &w, cin, cout, Par::Seq).unwrap();
+            let y = fast_conv_forward(&map, &x, &w, cin, cout, Parallelism::Sequential).unwrap();
             (
                 y,
-                fast_conv_backward(&map, &x, &w, &dy, cin, cout, Par::Seq).unwrap(),
+                fast_conv_backward(&map, &x, &w, &dy, cin, cout, Parallelism::Sequential).unwrap(),
             )
         })
     });

@@ -1,10 +1,20 @@
 //! Checkpoints: one directory with weights, config, scaler, feature names and metadata.
 //!
-//! Layout of `DIR/`:
+//! Layout of a model's `DIR/` ([`TravModel::save`]):
 //! - `weights.bpk`: the network's parameters and BatchNorm running statistics (burn's
 //!   burnpack record, f32 stored verbatim, so a load is bit-exact);
 //! - `checkpoint.json`: format version, [`TravNetConfig`], [`StandardScaler`], feature-set
 //!   names, [`ModelMetadata`], and the FNV-1a hash and length of `weights.bpk`.
+//!
+//! Layout of an ensemble's `DIR/` ([`Ensemble::save`]): an ensemble of one member is saved in
+//! exactly the model layout above, so every tool that loads a [`TravModel`] loads it. An
+//! ensemble of K > 1 members holds
+//! - `member-0/` … `member-{K-1}/`: each member in the model layout;
+//! - `ensemble.json`: format version ([`ENSEMBLE_CHECKPOINT_VERSION`]), the members' feature
+//!   names, and per member the FNV-1a hash and length of its `checkpoint.json` (which in turn
+//!   hashes its weights), so a replaced, missing or truncated member file is detected.
+//!
+//! [`Ensemble::load`] reads either layout (a model directory loads as an ensemble of one).
 //!
 //! Saving writes a temporary sibling directory and renames it into place, so a reader never
 //! sees a half-written checkpoint.
@@ -18,13 +28,16 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::StandardScaler;
 use crate::error::{Result, TravNetError};
-use crate::model::{ModelMetadata, TravModel};
+use crate::model::{Ensemble, ModelMetadata, TravModel};
 use crate::unet::TravNetConfig;
 
 /// Version of the checkpoint layout.
 pub const CHECKPOINT_VERSION: u32 = 1;
+/// Version of the ensemble manifest (`ensemble.json`) of a K > 1 ensemble checkpoint.
+pub const ENSEMBLE_CHECKPOINT_VERSION: u32 = 1;
 const WEIGHTS: &str = "weights.bpk";
 const MANIFEST: &str = "checkpoint.json";
+const ENSEMBLE_MANIFEST: &str = "ensemble.json";
 
 #[derive(Serialize, Deserialize)]
 struct Manifest {
@@ -35,6 +48,24 @@ struct Manifest {
     metadata: ModelMetadata,
     weights_fnv1a: u64,
     weights_len: u64,
+}
+
+#[derive(Serialize, Deserialize)]
+struct EnsembleManifest {
+    version: u32,
+    feature_names: Vec<String>,
+    members: Vec<MemberEntry>,
+}
+
+/// One member of an ensemble checkpoint: the hash and length of its `checkpoint.json`.
+#[derive(Serialize, Deserialize)]
+struct MemberEntry {
+    checkpoint_fnv1a: u64,
+    checkpoint_len: u64,
+}
+
+fn member_dir(i: usize) -> String {
+    format!("member-{i}")
 }
 
 fn fnv1a(bytes: &[u8]) -> u64 {
@@ -60,6 +91,47 @@ fn bad(path: &Path, reason: impl Into<String>) -> TravNetError {
     }
 }
 
+/// Writes a directory with `write` into a temporary sibling of `dir`, then renames it into
+/// place (replacing an existing `dir`), so a reader sees the old directory or the new one.
+fn save_atomically(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let name = dir
+        .file_name()
+        .ok_or_else(|| bad(dir, "checkpoint path has no directory name"))?
+        .to_string_lossy()
+        .to_string();
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    fs::create_dir_all(&parent).map_err(io(&parent))?;
+    let unique = format!(
+        "{}-{}",
+        std::process::id(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos())
+            .unwrap_or(0)
+    );
+    let tmp = parent.join(format!(".{name}.tmp-{unique}"));
+    fs::create_dir_all(&tmp).map_err(io(&tmp))?;
+    let result = write(&tmp).and_then(|()| {
+        let old = parent.join(format!(".{name}.old-{unique}"));
+        let had_old = dir.exists();
+        if had_old {
+            fs::rename(dir, &old).map_err(io(dir))?;
+        }
+        fs::rename(&tmp, dir).map_err(io(dir))?;
+        if had_old {
+            fs::remove_dir_all(&old).map_err(io(&old))?;
+        }
+        Ok(())
+    });
+    if result.is_err() {
+        let _ = fs::remove_dir_all(&tmp);
+    }
+    result
+}
+
 impl TravModel {
     /// Saves the model into directory `dir` atomically (replacing an existing checkpoint).
     ///
@@ -67,43 +139,7 @@ impl TravModel {
     /// [`TravNetError::Io`] on file-system errors, [`TravNetError::Checkpoint`] when the
     /// weights cannot be encoded.
     pub fn save(&self, dir: impl AsRef<Path>) -> Result<()> {
-        let dir = dir.as_ref();
-        let name = dir
-            .file_name()
-            .ok_or_else(|| bad(dir, "checkpoint path has no directory name"))?
-            .to_string_lossy()
-            .to_string();
-        let parent = match dir.parent() {
-            Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
-            _ => PathBuf::from("."),
-        };
-        fs::create_dir_all(&parent).map_err(io(&parent))?;
-        let unique = format!(
-            "{}-{}",
-            std::process::id(),
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_nanos())
-                .unwrap_or(0)
-        );
-        let tmp = parent.join(format!(".{name}.tmp-{unique}"));
-        fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-        let result = self.write_into(&tmp).and_then(|()| {
-            let old = parent.join(format!(".{name}.old-{unique}"));
-            let had_old = dir.exists();
-            if had_old {
-                fs::rename(dir, &old).map_err(io(dir))?;
-            }
-            fs::rename(&tmp, dir).map_err(io(dir))?;
-            if had_old {
-                fs::remove_dir_all(&old).map_err(io(&old))?;
-            }
-            Ok(())
-        });
-        if result.is_err() {
-            let _ = fs::remove_dir_all(&tmp);
-        }
-        result
+        save_atomically(dir.as_ref(), |tmp| self.write_into(tmp))
     }
 
     fn write_into(&self, dir: &Path) -> Result<()> {
@@ -136,6 +172,13 @@ impl TravModel {
     pub fn load(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
         let dir = dir.as_ref();
         let path = dir.join(MANIFEST);
+        if !path.exists() && dir.join(ENSEMBLE_MANIFEST).exists() {
+            return Err(bad(
+                &path,
+                "missing: the directory holds an ensemble of several models \
+                 (ensemble.json); load it with Ensemble::load",
+            ));
+        }
         let json = fs::read(&path).map_err(|e| bad(&path, format!("cannot read manifest: {e}")))?;
         let m: Manifest = serde_json::from_slice(&json)
             .map_err(|e| bad(&path, format!("corrupt manifest: {e}")))?;
@@ -199,5 +242,173 @@ impl TravModel {
         let model = Self::load(dir, device)?;
         model.check_features(feature_names)?;
         Ok(model)
+    }
+}
+
+/// Why `member` (index `i`) cannot sit in one ensemble with `first` (member 0), if it cannot.
+///
+/// Members must read the same features in the same order and share the architecture; they
+/// may differ in `seed` (each member of an online ensemble starts from its own), scaler and
+/// metadata.
+fn member_mismatch(first: &TravModel, member: &TravModel, i: usize) -> Option<String> {
+    if member.feature_names != first.feature_names {
+        return Some(format!(
+            "member {i}'s feature names {:?} differ from member 0's {:?}",
+            member.feature_names, first.feature_names
+        ));
+    }
+    let seedless = |c: &TravNetConfig| c.clone().with_seed(0);
+    if seedless(&member.config) != seedless(&first.config) {
+        return Some(format!(
+            "member {i}'s network config {:?} differs from member 0's {:?} (beyond the seed)",
+            member.config, first.config
+        ));
+    }
+    None
+}
+
+impl Ensemble {
+    /// Saves the ensemble into directory `dir` atomically (replacing an existing checkpoint).
+    ///
+    /// One member is saved exactly as [`TravModel::save`] saves it (so [`TravModel::load`]
+    /// reads it); K > 1 members go to `dir/member-0/` … `dir/member-{K-1}/` in that layout,
+    /// plus `dir/ensemble.json` with the hash of every member's `checkpoint.json` (the
+    /// crate docs' *Checkpoints* section describes the layout).
+    ///
+    /// # Errors
+    /// [`TravNetError::Empty`] for an ensemble without members; [`TravNetError::Checkpoint`]
+    /// (naming `dir`) when the members differ in feature names or network config (beyond the
+    /// seed), or when weights cannot be encoded; [`TravNetError::Io`] on file-system errors.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<()> {
+        let dir = dir.as_ref();
+        let Some(first) = self.members.first() else {
+            return Err(TravNetError::Empty { what: "ensemble" });
+        };
+        for (i, m) in self.members.iter().enumerate().skip(1) {
+            if let Some(reason) = member_mismatch(first, m, i) {
+                return Err(bad(dir, format!("cannot save the ensemble: {reason}")));
+            }
+        }
+        if self.members.len() == 1 {
+            return first.save(dir);
+        }
+        save_atomically(dir, |tmp| {
+            let mut members = Vec::with_capacity(self.members.len());
+            for (i, m) in self.members.iter().enumerate() {
+                let sub = tmp.join(member_dir(i));
+                fs::create_dir_all(&sub).map_err(io(&sub))?;
+                m.write_into(&sub)?;
+                let manifest = sub.join(MANIFEST);
+                let bytes = fs::read(&manifest).map_err(io(&manifest))?;
+                members.push(MemberEntry {
+                    checkpoint_fnv1a: fnv1a(&bytes),
+                    checkpoint_len: bytes.len() as u64,
+                });
+            }
+            let manifest = EnsembleManifest {
+                version: ENSEMBLE_CHECKPOINT_VERSION,
+                feature_names: first.feature_names.clone(),
+                members,
+            };
+            let path = tmp.join(ENSEMBLE_MANIFEST);
+            let json = serde_json::to_vec_pretty(&manifest)
+                .map_err(|e| bad(&path, format!("cannot encode manifest: {e}")))?;
+            fs::write(&path, json).map_err(io(&path))
+        })
+    }
+
+    /// Loads an ensemble saved by [`Ensemble::save`], or a model directory saved by
+    /// [`TravModel::save`] as an ensemble of one, onto `device`.
+    ///
+    /// # Errors
+    /// [`TravNetError::Checkpoint`] naming the file and the problem: no checkpoint in `dir`, a
+    /// missing, truncated, corrupt or replaced member file, an unsupported version, members
+    /// that differ in feature names or network config; [`TravNetError::Io`] on read errors.
+    pub fn load(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
+        let dir = dir.as_ref();
+        let path = dir.join(ENSEMBLE_MANIFEST);
+        if !path.exists() {
+            if !dir.join(MANIFEST).exists() {
+                return Err(bad(
+                    dir,
+                    format!("no checkpoint: neither {ENSEMBLE_MANIFEST} nor {MANIFEST} found"),
+                ));
+            }
+            return Ok(Self {
+                members: vec![TravModel::load(dir, device)?],
+            });
+        }
+        let json = fs::read(&path).map_err(|e| bad(&path, format!("cannot read manifest: {e}")))?;
+        let m: EnsembleManifest = serde_json::from_slice(&json)
+            .map_err(|e| bad(&path, format!("corrupt manifest: {e}")))?;
+        if m.version != ENSEMBLE_CHECKPOINT_VERSION {
+            return Err(bad(
+                &path,
+                format!(
+                    "unsupported version {} (expected {ENSEMBLE_CHECKPOINT_VERSION})",
+                    m.version
+                ),
+            ));
+        }
+        if m.members.is_empty() {
+            return Err(bad(&path, "the manifest lists no members"));
+        }
+        let k = m.members.len();
+        let mut members: Vec<TravModel> = Vec::with_capacity(k);
+        for (i, entry) in m.members.iter().enumerate() {
+            let sub = dir.join(member_dir(i));
+            let manifest = sub.join(MANIFEST);
+            if !manifest.exists() {
+                return Err(bad(
+                    &manifest,
+                    format!("missing: member {i} of the {k} that {ENSEMBLE_MANIFEST} lists"),
+                ));
+            }
+            let bytes = fs::read(&manifest)
+                .map_err(|e| bad(&manifest, format!("cannot read manifest: {e}")))?;
+            if bytes.len() as u64 != entry.checkpoint_len || fnv1a(&bytes) != entry.checkpoint_fnv1a
+            {
+                return Err(bad(
+                    &manifest,
+                    format!(
+                        "member {i} does not match {ENSEMBLE_MANIFEST}'s length and hash \
+                         (corrupt, truncated or replaced)"
+                    ),
+                ));
+            }
+            let model = TravModel::load(&sub, device)?;
+            if let Some(first) = members.first() {
+                if let Some(reason) = member_mismatch(first, &model, i) {
+                    return Err(bad(&manifest, reason));
+                }
+            } else if model.feature_names != m.feature_names {
+                return Err(bad(
+                    &manifest,
+                    format!(
+                        "member 0's feature names {:?} differ from {ENSEMBLE_MANIFEST}'s {:?}",
+                        model.feature_names, m.feature_names
+                    ),
+                ));
+            }
+            members.push(model);
+        }
+        Ok(Self { members })
+    }
+
+    /// Loads an ensemble (as [`Ensemble::load`]) and checks that its feature set equals
+    /// `feature_names`.
+    ///
+    /// # Errors
+    /// As [`Ensemble::load`], and [`TravNetError::FeatureSetMismatch`].
+    pub fn load_for_features(
+        dir: impl AsRef<Path>,
+        device: &Device,
+        feature_names: &[String],
+    ) -> Result<Self> {
+        let ensemble = Self::load(dir, device)?;
+        for m in &ensemble.members {
+            m.check_features(feature_names)?;
+        }
+        Ok(ensemble)
     }
 }

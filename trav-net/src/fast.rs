@@ -14,7 +14,7 @@
 //!   feeds): `B = [dY[o_1] … dY[o_q]]`, then `dX_block = B · [W_{k_1}ᵀ; …; W_{k_q}ᵀ]` and
 //!   `[dW_{k_1} … dW_{k_q}] += X_blockᵀ · B`: two GEMMs sharing one im2col buffer.
 //!
-//! With `Par::Rayon(_)` the blocks run in parallel on the current rayon pool (each GEMM
+//! With [`Parallelism::Threads`] the blocks run in parallel on the current rayon pool (each GEMM
 //! sequential). A map that does not fit the plan (an offset pairing one row twice, or more
 //! than 32 offsets) takes the per-offset gather + GEMM + scatter-add path.
 
@@ -401,6 +401,26 @@ fn unpermute(side: &Side, permuted: &[f32], width: usize, out: &mut [f32]) {
         });
 }
 
+/// How the fast CPU convolution runs its blocks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Parallelism {
+    /// One thread.
+    #[default]
+    Sequential,
+    /// Blocks in parallel on the current rayon pool, up to this many threads (0 = the pool's
+    /// size).
+    Threads(usize),
+}
+
+impl Parallelism {
+    pub(crate) fn to_faer(self) -> Par {
+        match self {
+            Self::Sequential => Par::Seq,
+            Self::Threads(n) => Par::rayon(n),
+        }
+    }
+}
+
 fn is_parallel(par: Par) -> bool {
     match par {
         Par::Seq => false,
@@ -424,8 +444,9 @@ pub fn fast_conv_forward(
     w: &[f32],
     cin: usize,
     cout: usize,
-    par: Par,
+    par: Parallelism,
 ) -> Result<Vec<f32>> {
+    let par = par.to_faer();
     check_shapes(map, x, map.n_in, w, cin, cout)?;
     let Some(plan) = conv_plan(map)? else {
         return Ok(per_offset_forward(map, x, w, cin, cout, par));
@@ -491,8 +512,9 @@ pub fn fast_conv_backward(
     dy: &[f32],
     cin: usize,
     cout: usize,
-    par: Par,
+    par: Parallelism,
 ) -> Result<(Vec<f32>, Vec<f32>)> {
+    let par = par.to_faer();
     check_shapes(map, x, map.n_in, w, cin, cout)?;
     if dy.len() != map.n_out * cout {
         return Err(TravNetError::Length {
@@ -817,9 +839,9 @@ pub fn bench_conv(
         })?;
     pool.install(|| {
         let par = if threads == 1 {
-            Par::Seq
+            Parallelism::Sequential
         } else {
-            Par::rayon(threads)
+            Parallelism::Threads(threads)
         };
         let device = crate::default_cpu_device();
         let ad = device.clone().autodiff();

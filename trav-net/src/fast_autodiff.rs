@@ -21,9 +21,8 @@ use burn_autodiff::ops::{Backward, Ops, OpsKind};
 use burn_backend::ops::FloatTensorOps;
 use burn_dispatch::{BackendTensor, DispatchTensor, DispatchTensorKind};
 use burn_flex::{Flex, FlexDevice, FlexTensor};
-use faer::Par;
 
-use crate::fast::{fast_conv_backward, fast_conv_forward};
+use crate::fast::{Parallelism, fast_conv_backward, fast_conv_forward};
 use crate::layers::{DeviceKernelMap, submanifold_conv};
 use crate::sparse::KernelMap;
 
@@ -31,11 +30,11 @@ type FlexFloat = <Flex as burn_backend::BackendTypes>::FloatTensorPrimitive;
 
 /// Faer parallelism following the current rayon pool (as `flex`'s own kernels do): parallel
 /// blocks when the pool has more than one thread.
-fn pool_par() -> Par {
+fn pool_par() -> Parallelism {
     if rayon::current_num_threads() > 1 {
-        Par::rayon(0)
+        Parallelism::Threads(0)
     } else {
-        Par::Seq
+        Parallelism::Sequential
     }
 }
 

@@ -91,13 +91,14 @@ impl std::fmt::Display for Strategy {
     }
 }
 
-/// Online learning parameters (DESIGN.md §4 defaults).
+/// Online learning parameters. `Default` is the configuration the project measured best in
+/// its online pipeline; [`OnlineConfig::paper`] gives the paper's (DESIGN.md §4) values.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct OnlineConfig {
     /// Maximum epochs per cycle.
     pub n_adapt: usize,
-    /// Time budget of one cycle, seconds (the cycle period δt).
+    /// Time budget of one cycle, wall seconds (at most the cycle period δt).
     pub cycle_period_s: f64,
     /// Minimum number of samples before a cycle runs.
     pub min_samples: usize,
@@ -113,7 +114,6 @@ pub struct OnlineConfig {
     /// optimiser steps, and only then do its continuing cycles switch to `train.fine_tune_lr`
     /// (decided per cycle). `0`: every continuing cycle fine-tunes (DESIGN.md §4). Base models
     /// always fine-tune.
-    #[serde(default)]
     pub lr_warmup_steps: usize,
 }
 
@@ -121,13 +121,46 @@ impl Default for OnlineConfig {
     fn default() -> Self {
         Self {
             n_adapt: 40,
-            cycle_period_s: 40.0,
+            cycle_period_s: 35.0,
             min_samples: 10,
             strategy: Strategy::default(),
             ensemble_size: 1,
             net: TravNetConfig::default(),
+            train: TrainConfig {
+                batch_size: 16,
+                ema_decay: 0.99,
+                ..TrainConfig::default()
+            },
+            lr_warmup_steps: 100,
+        }
+    }
+}
+
+impl OnlineConfig {
+    /// The paper's values (DESIGN.md §4). They differ from `Default` in four fields:
+    /// - `cycle_period_s: 40.0`, the whole cycle period δt as the training budget (default 35
+    ///   s: the step in flight may overrun the deadline by one step, so the cycle stays inside
+    ///   δt = 40 s on 2 busy cores);
+    /// - `train.batch_size: 64` (default 16: a time-budgeted cycle holds a few dozen cubes, so
+    ///   smaller batches give it several optimiser steps per epoch);
+    /// - `train.ema_decay: 0.0`, the raw weights published (default 0.99: a moving average);
+    /// - `lr_warmup_steps: 0`: a random model fine-tunes at `fine_tune_lr` from its second
+    ///   cycle on (default 100 steps at `lr` first: at `lr` throughout the held-out MCC of the
+    ///   pipeline's default run peaked near 0.6 and fell; without the warm-up a random start
+    ///   learns too slowly at `fine_tune_lr`).
+    ///
+    /// # Examples
+    /// ```
+    /// let paper = trav_net::OnlineConfig::paper();
+    /// assert_eq!((paper.cycle_period_s, paper.train.batch_size), (40.0, 64));
+    /// assert_eq!(trav_net::OnlineConfig::default().lr_warmup_steps, 100);
+    /// ```
+    pub fn paper() -> Self {
+        Self {
+            cycle_period_s: 40.0,
             train: TrainConfig::default(),
             lr_warmup_steps: 0,
+            ..Self::default()
         }
     }
 }

@@ -2,8 +2,8 @@ use std::sync::Arc;
 
 use trav_net::burn::tensor::{DType, Tensor, TensorData};
 use trav_net::{
-    CoordSet, DeviceKernelMap, KernelMap, OffsetPairs, Par, fast_conv_backward, fast_conv_forward,
-    submanifold_conv,
+    CoordSet, DeviceKernelMap, KernelMap, OffsetPairs, Parallelism, fast_conv_backward,
+    fast_conv_forward, submanifold_conv,
 };
 
 use crate::common::*;
@@ -44,14 +44,14 @@ fn fast_path_matches_generic_path_forward_and_backward() {
     let dw_ref = to_vec(wt.grad(&g).unwrap());
 
     let f = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
-    for par in [Par::Seq, Par::rayon(2)] {
+    for par in [Parallelism::Sequential, Parallelism::Threads(2)] {
         let yf = fast_conv_forward(&map, &f(&x), &f(&w), cin, cout, par).unwrap();
         let (dxf, dwf) = fast_conv_backward(&map, &f(&x), &f(&w), &f(&dy), cin, cout, par).unwrap();
         rel_close(&yf, &y_ref, "y");
         rel_close(&dxf, &dx_ref, "dx");
         rel_close(&dwf, &dw_ref, "dw");
     }
-    assert!(fast_conv_forward(&map, &[1.0], &f(&w), cin, cout, Par::Seq).is_err());
+    assert!(fast_conv_forward(&map, &[1.0], &f(&w), cin, cout, Parallelism::Sequential).is_err());
 }
 
 /// The definition, pair by pair, in f64: `(y, dx, dw)`.
@@ -88,7 +88,7 @@ fn check_against_brute_force(map: &KernelMap, cin: usize, cout: usize, seed: u64
     let dy = random_vec(map.n_out * cout, seed + 2);
     let (y_ref, dx_ref, dw_ref) = brute_force(map, &x, &w, &dy, cin, cout);
     let f = |v: &[f64]| v.iter().map(|&a| a as f32).collect::<Vec<f32>>();
-    for par in [Par::Seq, Par::rayon(2)] {
+    for par in [Parallelism::Sequential, Parallelism::Threads(2)] {
         let yf = fast_conv_forward(map, &f(&x), &f(&w), cin, cout, par).unwrap();
         let (dxf, dwf) = fast_conv_backward(map, &f(&x), &f(&w), &f(&dy), cin, cout, par).unwrap();
         rel_close(&yf, &y_ref, "y");
@@ -136,32 +136,34 @@ fn fast_path_matches_brute_force_on_large_groups_strided_and_irregular_maps() {
         3,
         None,
     );
-    assert!(fast_conv_forward(&bad, &[0.0; 3], &[0.0; 1], 1, 1, Par::Seq).is_err());
-    assert!(fast_conv_backward(&bad, &[0.0; 3], &[0.0; 1], &[0.0; 3], 1, 1, Par::Seq).is_err());
+    assert!(fast_conv_forward(&bad, &[0.0; 3], &[0.0; 1], 1, 1, Parallelism::Sequential).is_err());
+    assert!(
+        fast_conv_backward(
+            &bad,
+            &[0.0; 3],
+            &[0.0; 1],
+            &[0.0; 3],
+            1,
+            1,
+            Parallelism::Sequential
+        )
+        .is_err()
+    );
 }
 
 #[test]
-fn bench_conv_reports_every_field() {
-    let r = trav_net::bench_conv(trav_net::BenchCase::Dense, 300, 4, 8, 1).unwrap();
-    assert_eq!(r.n, 300);
-    assert!(r.pairs > 300 && r.pairs <= 300 * 27);
-    let j = serde_json::to_value(&r).unwrap();
-    for k in [
-        "case",
-        "n",
-        "pairs",
-        "cin",
-        "cout",
-        "threads",
-        "generic_fwd_ms",
-        "generic_fwd_bwd_ms",
-        "fast_fwd_ms",
-        "fast_fwd_bwd_ms",
+fn fast_path_matches_brute_force_on_the_bench_inputs() {
+    // The coordinates `bench conv` times (a 2.5D surface and a dense blob), smaller: the
+    // figures it reports are only worth having if the fast path computes the same layer.
+    for (coords, seed) in [
+        (trav_net::plane_coords(3000), 90),
+        (trav_net::dense_coords(1500), 100),
     ] {
-        assert!(j.get(k).is_some(), "{k}");
+        let set = Arc::new(CoordSet::new(coords).unwrap());
+        let map = set.subm_map();
+        assert!(map.num_pairs() > set.len(), "neighbours exist");
+        check_against_brute_force(&map, 4, 8, seed);
     }
-    assert_eq!(j["case"], "dense");
-    assert!(trav_net::bench_conv(trav_net::BenchCase::Plane, 0, 4, 8, 1).is_err());
 }
 
 #[cfg(feature = "flex")]

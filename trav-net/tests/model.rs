@@ -1,6 +1,6 @@
 use trav_net::{
     AugmentConfig, Sample, TrainConfig, TravModel, TravNetConfig, TravNetError, cross_validate,
-    default_cpu_device, train_offline,
+    default_cpu_device, kfold_indices, train_offline,
 };
 
 use crate::common::synthetic_sample;
@@ -179,17 +179,110 @@ fn bad_inputs_are_errors() {
     assert!(TravModel::untrained(small_net(), vec!["a".into()], &device).is_err());
 }
 
+/// Checks one `kfold_indices(n, k, seed)` split against the definition of a k-fold split.
+fn check_kfold(n: usize, k: usize, seed: u64) {
+    let folds = kfold_indices(n, k, seed).unwrap();
+    assert_eq!(
+        folds.len(),
+        k,
+        "n {n}, k {k}: one (train, held-out) pair per fold"
+    );
+    // Every index is held out exactly once: the held-out parts are pairwise disjoint and
+    // their union is exactly 0..n.
+    let mut held_out_count = vec![0usize; n];
+    for (_, test) in &folds {
+        for &i in test {
+            assert!(i < n, "n {n}, k {k}: index {i} out of range");
+            held_out_count[i] += 1;
+        }
+    }
+    assert!(
+        held_out_count.iter().all(|&c| c == 1),
+        "n {n}, k {k}, seed {seed}: held-out counts {held_out_count:?}"
+    );
+    // Balanced: every held-out part has floor(n / k) or ceil(n / k) items, so sizes differ by
+    // at most one (the sum is n by the count above).
+    let (small, large) = (n / k, n.div_ceil(k));
+    for (f, (_, test)) in folds.iter().enumerate() {
+        assert!(
+            test.len() == small || test.len() == large,
+            "n {n}, k {k}: fold {f} holds out {} (expected {small} or {large})",
+            test.len()
+        );
+    }
+    // Each fold's training part is exactly the complement of its held-out part.
+    for (f, (train, test)) in folds.iter().enumerate() {
+        let mut in_test = vec![false; n];
+        for &i in test {
+            in_test[i] = true;
+        }
+        let mut want: Vec<usize> = (0..n).filter(|&i| !in_test[i]).collect();
+        let mut got = train.clone();
+        got.sort_unstable();
+        want.sort_unstable();
+        assert_eq!(got, want, "n {n}, k {k}: fold {f} trains on the complement");
+    }
+    // Seeded: the same seed gives the same split.
+    assert_eq!(kfold_indices(n, k, seed).unwrap(), folds);
+}
+
 #[test]
-fn cross_validation_runs_every_fold() {
+fn kfold_held_out_parts_partition_the_data_and_train_on_the_rest() {
+    for (n, k, seed) in [
+        (6, 3, 3),
+        (7, 3, 0),
+        (23, 10, 1),
+        (10, 4, 5),
+        (9, 9, 2),
+        (100, 7, 11),
+        (2, 2, 0),
+    ] {
+        check_kfold(n, k, seed);
+    }
+    // The shuffle depends on the seed (100 items: equal splits are vanishingly unlikely).
+    assert_ne!(
+        kfold_indices(100, 4, 1).unwrap(),
+        kfold_indices(100, 4, 2).unwrap()
+    );
+    // Impossible splits are errors.
+    for (n, k) in [(5, 1), (5, 0), (3, 4), (0, 2)] {
+        assert!(
+            matches!(kfold_indices(n, k, 0), Err(TravNetError::Config { .. })),
+            "n {n}, k {k}"
+        );
+    }
+}
+
+#[test]
+fn cross_validation_scores_every_sample_once_on_its_held_out_fold() {
     let device = default_cpu_device();
-    let samples: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 6)).collect();
+    // Cubes of different sizes, so each sample has its own number of labelled voxels.
+    let samples: Vec<Sample> = (0..7).map(|i| synthetic_sample(i, 4 + i as i32)).collect();
+    let labelled: Vec<u64> = samples.iter().map(|s| s.labelled() as u64).collect();
     let cfg = TrainConfig {
         epochs: 1,
         ..fast_train()
     };
     let folds = cross_validate(&samples, 3, &names(), &small_net(), &cfg, &device).unwrap();
     assert_eq!(folds.len(), 3);
-    assert!(folds.iter().all(|f| f.scores.n > 0));
+    assert_eq!(
+        folds.iter().map(|f| f.fold).collect::<Vec<_>>(),
+        vec![0, 1, 2]
+    );
+    // The held-out parts partition the samples: the folds score every labelled voxel once.
+    let scored: u64 = folds.iter().map(|f| f.scores.n).sum();
+    assert_eq!(scored, labelled.iter().sum::<u64>());
+    // Each fold scores exactly the samples the seeded split holds out.
+    let split = kfold_indices(samples.len(), 3, cfg.seed).unwrap();
+    for (f, (_, test)) in folds.iter().zip(&split) {
+        let want: u64 = test.iter().map(|&i| labelled[i]).sum();
+        assert_eq!(f.scores.n, want, "fold {}", f.fold);
+        assert_eq!(f.scores.confusion.total(), want, "fold {}", f.fold);
+    }
+    assert!(matches!(
+        cross_validate(&samples, 8, &names(), &small_net(), &cfg, &device),
+        Err(TravNetError::Config { .. })
+    ));
 }
 
 /// Every float tensor of a module (parameters and batch-norm running statistics), in visit

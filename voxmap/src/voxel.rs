@@ -220,6 +220,16 @@ pub struct FeatureSet {
     names: Vec<FeatureName>,
 }
 
+/// [`FeatureSet::ohm_ratio`]: DESIGN.md's `ohm` features with the raw hit, miss and sample
+/// counts replaced by permeability. The counts grow with how often and how close the robot saw
+/// a voxel; without them the online pipeline's pooled held-out MCC over five scenes rose from
+/// 0.53–0.55 to 0.68–0.69. [`FeatureSet::paper`] gives `ohm`.
+impl Default for FeatureSet {
+    fn default() -> Self {
+        Self::ohm_ratio()
+    }
+}
+
 impl FeatureSet {
     /// A set from an explicit list of features (duplicates are kept as given).
     pub fn new(names: Vec<FeatureName>) -> Self {
@@ -241,7 +251,7 @@ impl FeatureSet {
         ])
     }
 
-    /// `ohm`, the online default: hit_count, miss_count, mean_count,
+    /// `ohm`, the paper's online features ([`FeatureSet::paper`]): hit_count, miss_count, mean_count,
     /// occupancy_log_probability, intensity_mean, intensity_covariance, covariance_{xx,xy,xz,yy,yz,zz}_sqrt.
     pub fn ohm() -> Self {
         use FeatureName as F;
@@ -278,6 +288,12 @@ impl FeatureSet {
                 .filter(|n| !counts.contains(n)),
         );
         Self::new(names)
+    }
+
+    /// The paper's input features (DESIGN.md §4), [`FeatureSet::ohm`]; `Default` is
+    /// [`FeatureSet::ohm_ratio`], which the project measured better across scenes.
+    pub fn paper() -> Self {
+        Self::ohm()
     }
 
     /// Parses a set name (`occ_int_hm_mr`, `ohm`, `ohm_ratio`) or a comma-separated list of

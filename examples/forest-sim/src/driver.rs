@@ -63,6 +63,20 @@ pub struct OperatorConfig {
     pub stuck_steps: usize,
     /// Duration of one wriggle (a random short command), seconds.
     pub unstick_time: f64,
+    /// Shortest time from the end of one deliberate collision to the next planned one,
+    /// seconds (default 0: bump whenever `bump_probability` says). 60–120 s gives the
+    /// rarely-bumping operator of [`OperatorConfig::rare_bumping`]: a handful of contacts in
+    /// 8 minutes.
+    pub min_bump_interval_s: f64,
+    /// Choose only rigid obstacles (opaque NTR objects: trunks, logs, thick saplings, the
+    /// industrial objects) to bump, never a dense bush or hedge (default false).
+    pub bump_rigid_only: bool,
+    /// Stop short of every contact that is not a deliberate bump (default false): the
+    /// operator watches the robot's front, so it never flags a collision while cruising,
+    /// turning or wriggling free, against a slope, or (with `bump_rigid_only`) against
+    /// anything but rigid obstacles. The robot is refused the same motion either way; only
+    /// the flag differs.
+    pub avoid_unplanned_contacts: bool,
 }
 
 impl Default for OperatorConfig {
@@ -85,11 +99,34 @@ impl Default for OperatorConfig {
             edge_margin: 1.5,
             stuck_steps: 15,
             unstick_time: 1.0,
+            min_bump_interval_s: 0.0,
+            bump_rigid_only: false,
+            avoid_unplanned_contacts: false,
         }
     }
 }
 
 impl OperatorConfig {
+    /// An operator who bumps rarely and only into rigid objects: a deliberate bump at most
+    /// every `min_bump_interval_s` seconds (a handful in 8 minutes at 60–120 s), only rigid
+    /// targets, and no unplanned contact (it stops short of everything else).
+    ///
+    /// # Examples
+    /// ```
+    /// use forest_sim::OperatorConfig;
+    /// let careful = OperatorConfig::rare_bumping(90.0);
+    /// assert!(careful.bump_rigid_only && careful.avoid_unplanned_contacts);
+    /// assert_eq!(careful.min_bump_interval_s, 90.0);
+    /// ```
+    pub fn rare_bumping(min_bump_interval_s: f64) -> Self {
+        Self {
+            min_bump_interval_s,
+            bump_rigid_only: true,
+            avoid_unplanned_contacts: true,
+            ..Self::default()
+        }
+    }
+
     /// Check every field.
     ///
     /// # Errors
@@ -111,6 +148,7 @@ impl OperatorConfig {
         check_positive("operator.coverage_cell", self.coverage_cell)?;
         check_non_negative("operator.edge_margin", self.edge_margin)?;
         check_positive("operator.unstick_time", self.unstick_time)?;
+        check_non_negative("operator.min_bump_interval_s", self.min_bump_interval_s)?;
         Ok(())
     }
 }
@@ -325,6 +363,8 @@ pub(crate) struct Operator {
     pub(crate) bumps: usize,
     /// Consecutive blocked steps outside a collision hold.
     stuck_steps: usize,
+    /// No planned bump starts before this time (seconds from the start).
+    next_bump_at: f64,
 }
 
 impl Operator {
@@ -338,7 +378,9 @@ impl Operator {
             .objects()
             .iter()
             .enumerate()
-            .filter(|(_, o)| o.blocks_robot())
+            .filter(|(_, o)| {
+                o.blocks_robot() && (!config.bump_rigid_only || o.extinction.is_none())
+            })
             .map(|(id, _)| {
                 let aabb = scene.placed[id].aabb();
                 let c = aabb.center();
@@ -355,7 +397,33 @@ impl Operator {
             targets,
             bumps: 0,
             stuck_steps: 0,
+            next_bump_at: 0.0,
         }
+    }
+
+    /// Whether a collision against `contacts` (or a slope, `slope`) is one the operator
+    /// flags: always, unless it avoids unplanned contacts; then only while deliberately
+    /// bumping, never on a slope and, with `bump_rigid_only`, only against rigid objects.
+    pub(crate) fn accepts_contact(&self, scene: &Scene, contacts: &[usize], slope: bool) -> bool {
+        let c = &self.config;
+        if !c.avoid_unplanned_contacts {
+            return true;
+        }
+        let planned = matches!(
+            self.mode,
+            Mode::Bump { .. }
+                | Mode::Hold {
+                    object: Some(_),
+                    ..
+                }
+        );
+        planned
+            && !slope
+            && !contacts.is_empty()
+            && (!c.bump_rigid_only
+                || contacts
+                    .iter()
+                    .all(|&id| scene.objects()[id].extinction.is_none()))
     }
 
     fn cell(&self, scene: &Scene, x: f64, y: f64) -> usize {
@@ -374,7 +442,11 @@ impl Operator {
     /// Plan the next goal.
     fn choose(&mut self, scene: &Scene, body: &Body, s: &Planar, t: f64, rng: &mut ChaCha8Rng) {
         let c = self.config.clone();
-        if rng.random_bool(c.bump_probability) && self.choose_bump(scene, body, s, t, rng) {
+        // The draw comes first, so the interval does not change the default operator's choices.
+        if rng.random_bool(c.bump_probability)
+            && t >= self.next_bump_at
+            && self.choose_bump(scene, body, s, t, rng)
+        {
             return;
         }
         // Coverage: the least visited of a few random cells (ties: the nearest).
@@ -594,6 +666,7 @@ impl Operator {
                 Mode::Hold { until, .. } => {
                     if t >= until {
                         self.bumps += 1;
+                        self.next_bump_at = t + c.min_bump_interval_s;
                         self.mode = Mode::Backoff {
                             until: t + c.backoff_distance / c.reverse_speed,
                         };

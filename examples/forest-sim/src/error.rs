@@ -1,8 +1,7 @@
 //! The crate's error type.
 
-use std::path::PathBuf;
-
-/// Everything that can go wrong while configuring, simulating or writing a recording.
+/// Everything that can go wrong while configuring or simulating (forest-sim writes no files:
+/// recordings are the pipeline's codec, `trav_pipeline::recording`).
 #[derive(Debug, thiserror::Error)]
 pub enum ForestSimError {
     /// A configuration value is outside its valid range.
@@ -40,22 +39,6 @@ pub enum ForestSimError {
         x: f64,
         /// Start y, metres.
         y: f64,
-    },
-    /// Writing a file failed.
-    #[error("cannot write {path}: {source}")]
-    Io {
-        /// The file or directory.
-        path: PathBuf,
-        /// The underlying error.
-        source: std::io::Error,
-    },
-    /// Serialising the recording metadata failed.
-    #[error("cannot serialise {what}: {message}")]
-    Serialize {
-        /// What was serialised.
-        what: &'static str,
-        /// The serialiser's message.
-        message: String,
     },
 }
 

@@ -1,14 +1,13 @@
-//! Ground-truth TR / NTR labels per voxel and the `labels.csv` writer.
+//! Ground-truth TR / NTR labels per voxel (a recording's `labels.csv`, written by the
+//! pipeline's recording codec).
 
 use std::collections::BTreeMap;
-use std::io::Write;
-use std::path::Path;
 
 use nalgebra::{Isometry3, Point3};
 use parry3d::math::Vector;
 use voxmap::VoxelKey;
 
-use crate::error::{ForestSimError, Result, check_positive};
+use crate::error::{Result, check_positive};
 use crate::geometry::to_pose;
 use crate::scene::{ObjectKind, Scene, Traversability};
 
@@ -101,25 +100,6 @@ impl GroundTruth {
         (tr, self.labels.len() - tr)
     }
 
-    /// Write `labels.csv`: header `x,y,z,label`, one row per voxel centre, 1 TR / 0 NTR.
-    ///
-    /// # Errors
-    /// [`ForestSimError::Io`] when the file cannot be written.
-    pub fn write_csv(&self, path: &Path) -> Result<()> {
-        let io = |source| ForestSimError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let file = std::fs::File::create(path).map_err(io)?;
-        let mut w = std::io::BufWriter::new(file);
-        writeln!(w, "x,y,z,label").map_err(io)?;
-        for (key, label) in &self.labels {
-            let c = key.center(self.resolution);
-            writeln!(w, "{:.4},{:.4},{:.4},{}", c.x, c.y, c.z, label.label()).map_err(io)?;
-        }
-        w.flush().map_err(io)
-    }
-
     fn insert(&mut self, key: VoxelKey, label: Traversability, source: VoxelSource) {
         let old = self.labels.get(&key).copied();
         let wins = match old {
@@ -139,7 +119,8 @@ impl Scene {
     /// Ground-truth labels at `resolution` metres per voxel (DESIGN.md default 0.1).
     ///
     /// # Errors
-    /// [`ForestSimError::InvalidConfig`] for a non-positive resolution.
+    /// [`ForestSimError::InvalidConfig`](crate::ForestSimError::InvalidConfig) for a non-positive
+    /// resolution.
     pub fn ground_truth(&self, resolution: f64) -> Result<GroundTruth> {
         check_positive("labels.resolution", resolution)?;
         let mut truth = GroundTruth {

@@ -6,22 +6,19 @@ mod geometry;
 mod labels;
 mod lidar;
 mod raycast;
-mod recording;
 mod robot;
 mod scene;
 mod sim;
 mod terrain;
+mod world;
 
+pub use colmap::RobotBox;
 pub use driver::{OperatorConfig, PathFollowerConfig, PathStatus, VelocityCommand};
 pub use error::{ForestSimError, Result};
 pub use geometry::ObjectShape;
 pub use labels::{GroundTruth, VoxelSource};
 pub use lidar::{
     Echo, HitTarget, IntensityConfig, LidarConfig, LidarPoint, RayReturns, Reflectivity, Sweep,
-};
-pub use recording::{
-    RecordingMeta, RecordingSummary, RecordingWriter, RobotMeta, SensorMeta, write_ply,
-    write_recording,
 };
 pub use robot::{Block, RobotConfig};
 pub use scene::{
@@ -34,3 +31,4 @@ pub use sim::{
 pub use terrain::Terrain;
 pub use voxmap::VoxelKey;
 pub use voxmap::na;
+pub use world::{WorldFamily, WorldVariation};

@@ -125,8 +125,15 @@ pub struct LidarConfig {
     pub max_range: f64,
     /// Minimum range (echoes closer are dropped), metres.
     pub min_range: f64,
-    /// Standard deviation of the range noise, metres.
+    /// Standard deviation of the range noise at zero range, metres.
     pub range_noise_std: f64,
+    /// Growth of the range noise's standard deviation with the range, metres per metre: an
+    /// echo at range `r` has noise `N(0, (range_noise_std + range_noise_per_m · r)²)`
+    /// (default 0: constant noise).
+    pub range_noise_per_m: f64,
+    /// Probability that a ray returns nothing at all (a random dropout: both returns are
+    /// lost, independently per ray; default 0).
+    pub dropout_probability: f64,
     /// Report the last echo behind a partial hit as a second return.
     pub dual_return: bool,
     /// Echoes closer than this behind the previous one merge with it, metres.
@@ -156,6 +163,8 @@ impl Default for LidarConfig {
             max_range: 100.0,
             min_range: 0.4,
             range_noise_std: 0.02,
+            range_noise_per_m: 0.0,
+            dropout_probability: 0.0,
             dual_return: true,
             dual_min_separation: 1.0,
             dual_attenuation: 0.6,
@@ -209,6 +218,8 @@ impl LidarConfig {
             });
         }
         check_non_negative("lidar.range_noise_std", self.range_noise_std)?;
+        check_non_negative("lidar.range_noise_per_m", self.range_noise_per_m)?;
+        check_unit("lidar.dropout_probability", self.dropout_probability)?;
         check_non_negative("lidar.dual_min_separation", self.dual_min_separation)?;
         check_unit("lidar.dual_attenuation", self.dual_attenuation)?;
         check_unit(
@@ -216,6 +227,13 @@ impl LidarConfig {
             self.intensity.incidence_floor,
         )?;
         check_non_negative("lidar.intensity.gain", self.intensity.gain)?;
+        if !self.intensity.offset.is_finite() {
+            return Err(ForestSimError::InvalidConfig {
+                field: "lidar.intensity.offset",
+                value: self.intensity.offset,
+                reason: "must be finite",
+            });
+        }
         if !self.tilt_deg.is_finite() {
             return Err(ForestSimError::InvalidConfig {
                 field: "lidar.tilt_deg",
@@ -385,6 +403,8 @@ impl LidarConfig {
     /// opaque surface, or a scattering event in a medium (free path `~ Exp(k)` inside each
     /// medium of extinction `k`). After a medium event the beam goes on from
     /// `dual_min_separation` further, and the last echo found is the second return.
+    /// With probability `dropout_probability` the ray returns nothing (decided before the
+    /// ray is traced).
     pub fn trace_ray(
         &self,
         scene: &Scene,
@@ -404,6 +424,11 @@ impl LidarConfig {
         rng: &mut impl Rng,
         scratch: &mut Scratch,
     ) -> RayReturns {
+        // A random dropout loses the whole ray; no draw at all when dropouts are off, so the
+        // default sensor's numbers are those of a sensor without this knob.
+        if self.dropout_probability > 0.0 && rng.random_bool(self.dropout_probability) {
+            return RayReturns::default();
+        }
         let o = *origin;
         let d = dir.into_inner();
         // Nothing reflects outside the scene's box: clip the ray to it.
@@ -574,7 +599,7 @@ impl LidarConfig {
             .clamp(0.0, 255.0) as f32;
         let noise: f64 = StandardNormal.sample(rng);
         Echo {
-            range: (t + self.range_noise_std * noise).max(0.0),
+            range: (t + (self.range_noise_std + self.range_noise_per_m * t) * noise).max(0.0),
             intensity,
             target,
             partial,

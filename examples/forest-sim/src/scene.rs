@@ -8,12 +8,14 @@ use parry3d::math::Vector;
 use parry3d::partitioning::{Bvh, BvhBuildStrategy};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{
     ForestSimError, Result, check_non_negative, check_positive, check_range, check_unit,
 };
 use crate::geometry::{ObjectShape, Placed};
+use crate::lidar::mix_seed;
 use crate::raycast::Analytic;
 use crate::terrain::Terrain;
 
@@ -127,6 +129,9 @@ pub enum ObjectKind {
     Wall,
     /// Shipping container (rigid, NTR).
     Container,
+    /// Hedge row: an elongated box of foliage (permeable medium; NTR above the bush density
+    /// threshold, like a bush).
+    Hedge,
 }
 
 impl ObjectKind {
@@ -144,6 +149,7 @@ impl ObjectKind {
             Self::GuardRail => "guard_rail",
             Self::Wall => "wall",
             Self::Container => "container",
+            Self::Hedge => "hedge",
         }
     }
 }
@@ -191,6 +197,14 @@ pub struct TerrainConfig {
     pub mound_sigma: [f64; 2],
     /// Steepest slope the robot climbs, degrees; steeper ground is NTR.
     pub max_traversable_slope_deg: f64,
+    /// Small-scale roughness: standard deviation of a Gaussian height perturbation on a
+    /// lattice of spacing `roughness_wavelength`, interpolated bilinearly to the terrain nodes
+    /// (so a random point's perturbation has about 2/3 of this standard deviation), metres.
+    /// 0 (the default) adds nothing. It is drawn from its own generator, so switching it on
+    /// does not move the mounds or the objects.
+    pub roughness_std: f64,
+    /// Lattice spacing of the roughness, metres.
+    pub roughness_wavelength: f64,
 }
 
 impl Default for TerrainConfig {
@@ -204,6 +218,8 @@ impl Default for TerrainConfig {
             mound_height: [0.8, 1.4],
             mound_sigma: [0.5, 0.9],
             max_traversable_slope_deg: 30.0,
+            roughness_std: 0.0,
+            roughness_wavelength: 0.6,
         }
     }
 }
@@ -246,6 +262,11 @@ pub struct PopulationConfig {
     pub bush_density: [f64; 2],
     /// Bushes at least this dense stop the robot (NTR), in `[0, 1]`.
     pub bush_ntr_density: f64,
+    /// Fraction of the bushes with a columnar crown (a vertical capsule, a young conifer or a
+    /// fastigiate shrub) instead of a ball, in `[0, 1]` (default 0: all balls).
+    pub bush_column_fraction: f64,
+    /// Height-to-width ratio range of the columnar crowns.
+    pub bush_column_aspect: [f64; 2],
     /// Bramble thickets per 100 m².
     pub brambles: f64,
     /// Bramble radius range, metres.
@@ -262,6 +283,16 @@ pub struct PopulationConfig {
     pub walls: f64,
     /// Shipping containers per 100 m².
     pub containers: f64,
+    /// Hedge rows per 100 m² (default 0). A hedge is an oriented box of foliage with a density
+    /// drawn from `bush_density` (NTR from `bush_ntr_density`, extinction = density ·
+    /// `bush_max_extinction`); the robot starts clear of the NTR ones.
+    pub hedges: f64,
+    /// Hedge length range, metres.
+    pub hedge_length: [f64; 2],
+    /// Hedge width range, metres.
+    pub hedge_width: [f64; 2],
+    /// Hedge height range, metres.
+    pub hedge_height: [f64; 2],
 }
 
 impl PopulationConfig {
@@ -285,6 +316,8 @@ impl PopulationConfig {
             bush_radius: [0.3, 0.9],
             bush_density: [0.15, 1.0],
             bush_ntr_density: 0.6,
+            bush_column_fraction: 0.0,
+            bush_column_aspect: [2.0, 3.5],
             brambles: 0.0,
             bramble_radius: [0.4, 1.2],
             bramble_height: [0.3, 0.8],
@@ -293,6 +326,10 @@ impl PopulationConfig {
             guard_rails: 0.0,
             walls: 0.0,
             containers: 0.0,
+            hedges: 0.0,
+            hedge_length: [2.0, 5.0],
+            hedge_width: [0.6, 1.2],
+            hedge_height: [0.8, 1.6],
         };
         match preset {
             ScenePreset::Indust => Self {
@@ -329,6 +366,37 @@ impl PopulationConfig {
                 brambles: 4.0,
                 ..base
             },
+        }
+    }
+}
+
+impl PopulationConfig {
+    /// This population with the vegetation densities (grass, bushes, brambles, hedges) times
+    /// `vegetation` and the rigid ones (trunks, logs, saplings, industrial objects) times
+    /// `rigid`; sizes are kept.
+    ///
+    /// # Examples
+    /// ```
+    /// use forest_sim::{PopulationConfig, ScenePreset};
+    /// let p = PopulationConfig::preset(ScenePreset::Dense).scaled(2.0, 0.5);
+    /// assert_eq!(p.bushes, 14.0);
+    /// assert_eq!(p.trunks, 2.5);
+    /// ```
+    pub fn scaled(&self, vegetation: f64, rigid: f64) -> Self {
+        Self {
+            grass_patches: self.grass_patches * vegetation,
+            bushes: self.bushes * vegetation,
+            brambles: self.brambles * vegetation,
+            hedges: self.hedges * vegetation,
+            trunks: self.trunks * rigid,
+            logs: self.logs * rigid,
+            saplings: self.saplings * rigid,
+            posts: self.posts * rigid,
+            barrels: self.barrels * rigid,
+            guard_rails: self.guard_rails * rigid,
+            walls: self.walls * rigid,
+            containers: self.containers * rigid,
+            ..self.clone()
         }
     }
 }
@@ -518,6 +586,8 @@ impl SceneConfig {
         check_non_negative("terrain.mounds_per_100m2", t.mounds_per_100m2)?;
         check_range("terrain.mound_height", t.mound_height, 0.0)?;
         check_range("terrain.mound_sigma", t.mound_sigma, 1e-3)?;
+        check_non_negative("terrain.roughness_std", t.roughness_std)?;
+        check_positive("terrain.roughness_wavelength", t.roughness_wavelength)?;
         if !(t.max_traversable_slope_deg > 0.0 && t.max_traversable_slope_deg < 90.0) {
             return Err(ForestSimError::InvalidConfig {
                 field: "terrain.max_traversable_slope_deg",
@@ -545,6 +615,7 @@ impl SceneConfig {
             ("population.guard_rails", p.guard_rails),
             ("population.walls", p.walls),
             ("population.containers", p.containers),
+            ("population.hedges", p.hedges),
         ] {
             check_non_negative(field, v)?;
         }
@@ -560,6 +631,10 @@ impl SceneConfig {
             ("population.bush_radius", p.bush_radius),
             ("population.bramble_radius", p.bramble_radius),
             ("population.bramble_height", p.bramble_height),
+            ("population.bush_column_aspect", p.bush_column_aspect),
+            ("population.hedge_length", p.hedge_length),
+            ("population.hedge_width", p.hedge_width),
+            ("population.hedge_height", p.hedge_height),
             ("indust.post_diameter", self.indust.post_diameter),
             ("indust.post_height", self.indust.post_height),
             ("indust.rail_length", self.indust.rail_length),
@@ -571,6 +646,7 @@ impl SceneConfig {
         check_range("population.bush_density", p.bush_density, 0.0)?;
         check_unit("population.bush_density[1]", p.bush_density[1])?;
         check_unit("population.bush_ntr_density", p.bush_ntr_density)?;
+        check_unit("population.bush_column_fraction", p.bush_column_fraction)?;
         check_positive("population.sapling_ntr_diameter", p.sapling_ntr_diameter)?;
         check_positive("indust.barrel_size[0]", self.indust.barrel_size[0])?;
         check_positive("indust.barrel_size[1]", self.indust.barrel_size[1])?;
@@ -891,6 +967,40 @@ fn uniform(rng: &mut ChaCha8Rng, r: [f64; 2]) -> f64 {
 /// Depth objects are sunk into the ground so they stand flush on slopes, metres.
 const SINK: f64 = 0.1;
 
+/// Salt of the roughness generator's seed (its own stream: the rest of the scene is the same
+/// with or without roughness).
+const ROUGHNESS_SALT: u64 = 0x0006_F0F6_4E55;
+
+/// Add the lattice roughness of `t` to the `nx × ny` node heights (spacing `t.cell`).
+fn add_roughness(heights: &mut [f64], nx: usize, ny: usize, c: &SceneConfig, t: &TerrainConfig) {
+    let w = t.roughness_wavelength;
+    let lx = (c.size[0] / w).ceil() as usize + 2;
+    let ly = (c.size[1] / w).ceil() as usize + 2;
+    let mut rng = ChaCha8Rng::seed_from_u64(mix_seed(c.seed ^ ROUGHNESS_SALT));
+    let lattice: Vec<f64> = (0..lx * ly)
+        .map(|_| {
+            let n: f64 = StandardNormal.sample(&mut rng);
+            t.roughness_std * n
+        })
+        .collect();
+    for j in 0..ny {
+        for i in 0..nx {
+            let fx = i as f64 * t.cell / w;
+            let fy = j as f64 * t.cell / w;
+            let (a, b) = (
+                (fx.floor() as usize).min(lx - 2),
+                (fy.floor() as usize).min(ly - 2),
+            );
+            let (u, v) = (fx - a as f64, fy - b as f64);
+            let at = |p: usize, q: usize| lattice[q * lx + p];
+            heights[j * nx + i] += (1.0 - u) * (1.0 - v) * at(a, b)
+                + u * (1.0 - v) * at(a + 1, b)
+                + (1.0 - u) * v * at(a, b + 1)
+                + u * v * at(a + 1, b + 1);
+        }
+    }
+}
+
 impl<'a> Generator<'a> {
     fn new(config: &'a SceneConfig) -> Self {
         Self {
@@ -955,6 +1065,9 @@ impl<'a> Generator<'a> {
                 }
                 heights.push(h);
             }
+        }
+        if t.roughness_std > 0.0 {
+            add_roughness(&mut heights, nx, ny, c, t);
         }
         Terrain::from_heights(
             [0.0, 0.0],
@@ -1285,9 +1398,24 @@ impl<'a> Generator<'a> {
             }
             placed += 1;
             let center = Point3::new(x, y, terrain.height(x, y) + 0.8 * r);
+            // No draw unless some crowns are columnar: the default bushes stay as they were.
+            let column =
+                p.bush_column_fraction > 0.0 && self.rng.random_bool(p.bush_column_fraction);
+            let shape = if column {
+                // A vertical capsule `aspect · 2r` tall whose bottom sits where a ball's would.
+                let aspect = uniform(&mut self.rng, p.bush_column_aspect).max(1.0);
+                let top = center + Vector3::z() * ((aspect - 1.0) * 2.0 * r);
+                ObjectShape::Capsule {
+                    a: center,
+                    b: top,
+                    radius: r,
+                }
+            } else {
+                ObjectShape::Ball { center, radius: r }
+            };
             out.push(SceneObject {
                 kind: ObjectKind::Bush,
-                shape: ObjectShape::Ball { center, radius: r },
+                shape,
                 material: Material::Foliage,
                 label: if ntr {
                     Traversability::NonTraversable
@@ -1304,6 +1432,64 @@ impl<'a> Generator<'a> {
                 placed,
             });
         }
+        // Hedges last (and only when asked for), so scenes without them are unchanged.
+        if p.hedges > 0.0 {
+            self.hedges(terrain, &mut out)?;
+        }
         Ok(out)
+    }
+
+    /// Place the hedge rows: oriented boxes of foliage resting on the ground.
+    fn hedges(&mut self, terrain: &Terrain, out: &mut Vec<SceneObject>) -> Result<()> {
+        let c = self.config;
+        let p = &c.population;
+        let n = self.count(p.hedges);
+        let start = c.start_xy();
+        let mut placed = 0;
+        for _ in 0..n * c.placement_attempts.max(1) {
+            if placed == n {
+                break;
+            }
+            let x = self.rng.random_range(0.0..c.size[0]);
+            let y = self.rng.random_range(0.0..c.size[1]);
+            let len = uniform(&mut self.rng, p.hedge_length);
+            let width = uniform(&mut self.rng, p.hedge_width);
+            let h = uniform(&mut self.rng, p.hedge_height);
+            let yaw = self.rng.random_range(0.0..PI);
+            let density = uniform(&mut self.rng, p.bush_density);
+            let ntr = density >= p.bush_ntr_density;
+            let reach = 0.5 * len.hypot(width);
+            if ntr && (x - start[0]).hypot(y - start[1]) < c.start_clearance + reach {
+                continue;
+            }
+            placed += 1;
+            let z = terrain.height(x, y) - SINK + 0.5 * h;
+            let pose = Isometry3::from_parts(
+                Translation3::new(x, y, z),
+                UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw),
+            );
+            out.push(SceneObject {
+                kind: ObjectKind::Hedge,
+                shape: ObjectShape::Box {
+                    pose,
+                    half_extents: Vector3::new(0.5 * len, 0.5 * width, 0.5 * h + SINK),
+                },
+                material: Material::Foliage,
+                label: if ntr {
+                    Traversability::NonTraversable
+                } else {
+                    Traversability::Traversable
+                },
+                extinction: Some(density.max(1e-3) * c.media.bush_max_extinction),
+            });
+        }
+        if placed < n {
+            return Err(ForestSimError::Placement {
+                kind: "hedge",
+                requested: n,
+                placed,
+            });
+        }
+        Ok(())
     }
 }

@@ -426,8 +426,7 @@ impl Simulator {
         let yaw = wrap_angle(s.yaw + cmd.angular * dt);
         let mid = s.yaw + 0.5 * cmd.angular * dt;
         // Skid steering turns about the footprint's centre, not about base_link.
-        let b = &self.config.robot.robot_box;
-        let cx = 0.5 * (b[0] + b[3]);
+        let cx = self.config.robot.robot_box.center().x;
         let pivot = |p: &Planar, new_yaw: f64| Planar {
             x: p.x + cx * (p.yaw.cos() - new_yaw.cos()),
             y: p.y + cx * (p.yaw.sin() - new_yaw.sin()),
@@ -472,7 +471,18 @@ impl Simulator {
         if pushing {
             contacts = self.body.front_contacts(&self.scene, &truth);
         }
-        let collision = pushing && (!contacts.is_empty() || block == Some(Block::Slope));
+        let mut collision = pushing && (!contacts.is_empty() || block == Some(Block::Slope));
+        // A careful operator stops short of the contacts it does not mean: the motion is
+        // refused all the same, but no collision is flagged.
+        if collision
+            && matches!(self.active, Active::Operator)
+            && !self
+                .operator
+                .accepts_contact(&self.scene, &contacts, block == Some(Block::Slope))
+        {
+            collision = false;
+            contacts.clear();
+        }
         // Drift, applied about the robot.
         let moved = (truth.translation.vector - self.pose.truth.translation.vector).norm();
         let turned = (yaw - s.yaw).abs();

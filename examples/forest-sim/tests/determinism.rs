@@ -13,17 +13,25 @@ fn run(c: &SimConfig) -> Vec<SimEvent> {
     Simulator::new(c.clone()).unwrap().events().collect()
 }
 
+/// The run on an explicit pool of `threads` threads (not the default pool, whose size is the
+/// machine's core count and would make the comparison vacuous on a 1-core runner).
+fn run_on(c: &SimConfig, threads: usize) -> Vec<SimEvent> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .unwrap();
+    assert_eq!(pool.current_num_threads(), threads);
+    pool.install(|| run(c))
+}
+
 #[test]
 fn same_seed_same_events_on_any_thread_count() {
     let c = config(7);
-    let a = run(&c);
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(1)
-        .build()
-        .unwrap();
-    let b = pool.install(|| run(&c));
+    let a = run_on(&c, 1);
     assert_eq!(a.len(), 1 + 2 * 15);
-    assert_eq!(a, b);
+    for threads in [2, 4] {
+        assert_eq!(run_on(&c, threads), a, "{threads} threads differ from 1");
+    }
     // Events come in time order, a sweep right after the pose sample at its end.
     for w in a.windows(2) {
         assert!(w[0].time() <= w[1].time());

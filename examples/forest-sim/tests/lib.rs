@@ -11,5 +11,6 @@ mod determinism;
 mod driving;
 mod extinction;
 mod labels;
+mod origin;
 mod raycast;
-mod recording;
+mod variation;

@@ -8,13 +8,16 @@ use anyhow::{Context, Result};
 use clap::ValueEnum;
 use colmap::ColMapConfig;
 use costmap::CostmapConfig;
-use forest_sim::{DriftConfig, ScenePreset, SimConfig};
-use ograph::{OGraphConfig, VoxelFilter};
+use forest_sim::{DriftConfig, ScenePreset, SimConfig, WorldFamily};
+use ograph::OGraphConfig;
 use serde::{Deserialize, Serialize};
-use trav_net::{CycleMode, InitSource, OnlineConfig, Strategy, TrainConfig};
-use voxmap::VoxMapConfig;
+use trav_net::OnlineConfig;
+use voxmap::{FeatureSet, VoxMapConfig};
 
-use crate::frontend::FrontEndConfig;
+use trav_pipeline::frontend::FrontEndConfig;
+use trav_pipeline::recording::RobotBoxes;
+use trav_pipeline::session::SessionConfig;
+
 use crate::nav::NavConfig;
 
 /// A scene preset on the command line.
@@ -50,6 +53,14 @@ pub struct SimSetup {
     pub lidar_columns: usize,
     /// Pose-estimate drift of the training run (the online SLAM is not perfect).
     pub drift: bool,
+    /// The simulator's world family (`default`: today's worlds; `varied`: every sensor,
+    /// terrain, vegetation and operator knob drawn from broad ranges; `untuned`: disjoint
+    /// ranges nothing in the project was tuned on; see forest-sim's README).
+    pub world: WorldFamily,
+    /// Seed of the world's draw: one robot (lidar mount, calibration, noise, operator) and one
+    /// kind of terrain and vegetation, shared by the training and the held-out scenes, whose
+    /// layouts come from their own seeds.
+    pub world_seed: u64,
 }
 
 impl Default for SimSetup {
@@ -58,6 +69,8 @@ impl Default for SimSetup {
             size: None,
             lidar_columns: 1800,
             drift: true,
+            world: WorldFamily::Default,
+            world_seed: 0,
         }
     }
 }
@@ -80,6 +93,10 @@ pub struct TestSetup {
     pub size: Option<[f64; 2]>,
     /// Lidar columns per sweep.
     pub lidar_columns: usize,
+    /// World family of the held-out scenes; `None` = the training run's (with its world seed).
+    pub world: Option<WorldFamily>,
+    /// World seed of the held-out scenes; `None` = the training run's.
+    pub world_seed: Option<u64>,
 }
 
 impl Default for TestSetup {
@@ -91,14 +108,11 @@ impl Default for TestSetup {
             minutes: 1.0,
             size: Some([20.0, 20.0]),
             lidar_columns: 1800,
+            world: None,
+            world_seed: None,
         }
     }
 }
-
-/// Cubes per mini-batch of an online cycle. DESIGN.md §4 trains offline in batches of 64; a
-/// time-budgeted CPU cycle holds a few dozen cubes and gets only a few epochs, so smaller
-/// batches give it several optimiser steps per epoch instead of one or two.
-pub const ONLINE_BATCH_CUBES: usize = 16;
 
 /// Overrides of the online network's shape (`[online.net]` must list every field of
 /// `TravNetConfig`; these may be given alone).
@@ -112,43 +126,6 @@ pub struct NetSetup {
     /// Submanifold convolutions per level.
     pub convs_per_level: Option<usize>,
 }
-
-/// Training budget of one online cycle, wall seconds. The trainer checks its deadline between
-/// optimiser steps, so the step in flight (about 5 s for 16 cubes on 2 busy cores) can run
-/// past it; 35 s keeps the whole cycle inside δt = 40 s.
-pub const TRAIN_BUDGET_S: f64 = 35.0;
-
-/// Height above the collision box's bottom (the ground contact) that a collision state leaves
-/// unlabelled, metres. DESIGN.md §4's collision box reaches the ground, so every bump would
-/// label the traversable ground in front of the obstacle NTR: measured on the default run
-/// (labels against the simulator's ground truth), 0.15 m halves the NTR labels on TR voxels
-/// (1315 → 598) and raises the labels' MCC from 0.67 to 0.77. Trunks, logs and dense bushes
-/// rise well above it.
-pub const COLLISION_GROUND_CLEARANCE_M: f64 = 0.15;
-
-/// Optimiser steps a randomly initialised model takes at the full learning rate (5e-4) before
-/// its continuing cycles fine-tune at 1e-4 (DESIGN.md §4). Measured on the default run: at 5e-4
-/// throughout, the held-out MCC peaked near 0.6 after about 100 steps and then fell as each
-/// cycle ran 12–20 epochs over the same cubes (train loss 0.25 → 0.11); fine-tuning from
-/// there keeps the model near its peak while the graph grows.
-pub const LR_WARMUP_STEPS: usize = 100;
-
-/// Object-level NTR growth of the graph's labels, metres ([`OGraphConfig::ntr_growth_m`]; 0 in
-/// DESIGN.md). See examples/pipeline/README.md for what it measured.
-pub const NTR_GROWTH_M: f64 = 0.5;
-
-/// Object-level growth stops at voxels more permeable than this
-/// ([`OGraphConfig::ntr_growth_max_permeability`]).
-pub const NTR_GROWTH_MAX_PERMEABILITY: f64 = 0.5;
-
-/// The online network's input features: voxmap's `ohm_ratio`, DESIGN.md's `ohm` with the raw
-/// hit, miss and sample counts replaced by permeability. On five held-out scenes the pooled
-/// final MCC rose from 0.53–0.55 (`ohm`) to 0.68–0.69; see examples/pipeline/README.md.
-pub const ONLINE_FEATURES: &str = "ohm_ratio";
-
-/// Decay of the moving average of the weights that the learner publishes
-/// ([`TrainConfig::ema_decay`]; 0 = off in DESIGN.md). See examples/pipeline/README.md.
-pub const EMA_DECAY: f64 = 0.99;
 
 /// Every parameter of `trav-pipeline run`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -188,37 +165,13 @@ impl Default for RunConfig {
             sim: SimSetup::default(),
             test: TestSetup::default(),
             map: VoxMapConfig::default(),
-            colmap: ColMapConfig {
-                collision_ground_clearance_m: COLLISION_GROUND_CLEARANCE_M,
-                ..ColMapConfig::default()
-            },
-            // Train on the voxels the estimator sees in a live map (those with returns), not
-            // on the free space inside the robot boxes: 80 % of the labelled graph voxels are
-            // such free space, which made the training cubes larger, their statistics unlike
-            // the map's, and the held-out MCC fall from cycle to cycle.
-            graph: OGraphConfig {
-                sample_filter: Some(VoxelFilter::WithReturns),
-                ntr_growth_m: NTR_GROWTH_M,
-                ntr_growth_max_permeability: NTR_GROWTH_MAX_PERMEABILITY,
-                ..OGraphConfig::default()
-            },
-            online: OnlineConfig {
-                strategy: Strategy {
-                    init: InitSource::Random,
-                    mode: CycleMode::Continue,
-                },
-                train: TrainConfig {
-                    batch_size: ONLINE_BATCH_CUBES,
-                    ema_decay: EMA_DECAY,
-                    ..TrainConfig::default()
-                },
-                cycle_period_s: TRAIN_BUDGET_S,
-                lr_warmup_steps: LR_WARMUP_STEPS,
-                ..OnlineConfig::default()
-            },
+            colmap: ColMapConfig::default(),
+            graph: OGraphConfig::default(),
+            online: SessionConfig::default().online,
             net: NetSetup::default(),
             costmap: CostmapConfig::default(),
-            features: ONLINE_FEATURES.into(),
+            // `FeatureSet::default()`, by name (a config file may name another set).
+            features: "ohm_ratio".into(),
             threshold: 0.5,
             te_cloud_half_extent_m: 10.0,
             nav: NavConfig::default(),
@@ -278,6 +231,27 @@ impl RunConfig {
         }
     }
 
+    /// The online session's configuration for data with the robot boxes `boxes` (base_link);
+    /// the features must parse (checked by the caller).
+    pub fn session(&self, boxes: RobotBoxes) -> Result<SessionConfig> {
+        let features = FeatureSet::parse(&self.features)
+            .with_context(|| format!("features `{}`", self.features))?;
+        let front = self.front_end().with_robot_boxes(boxes);
+        let mut online = self.online.clone();
+        online.net = self.online_net();
+        Ok(SessionConfig {
+            map: front.map,
+            colmap: front.colmap,
+            graph: front.graph,
+            online,
+            costmap: self.costmap.clone(),
+            features,
+            threshold: self.threshold,
+            reorder_window_s: 0.0,
+            checkpoint_dir: None,
+        })
+    }
+
     /// The simulated training run.
     pub fn training_sim(&self, scene: SceneArg, seed: u64, minutes: f64) -> SimConfig {
         let mut c = SimConfig::new(scene.preset(), seed, minutes);
@@ -288,7 +262,7 @@ impl RunConfig {
         if !self.sim.drift {
             c.drift = DriftConfig::none();
         }
-        c
+        c.with_world(self.sim.world, self.sim.world_seed)
     }
 
     /// The simulated test run (no drift, so the ground truth lines up with the map exactly).
@@ -299,7 +273,10 @@ impl RunConfig {
         }
         c.lidar.columns = self.test.lidar_columns;
         c.drift = DriftConfig::none();
-        c
+        c.with_world(
+            self.test.world.unwrap_or(self.sim.world),
+            self.test.world_seed.unwrap_or(self.sim.world_seed),
+        )
     }
 }
 
@@ -319,6 +296,7 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+    use ograph::VoxelFilter;
 
     #[test]
     fn defaults_round_trip_through_toml_and_partial_files_keep_defaults() {
@@ -338,11 +316,32 @@ mod tests {
         // A nested section keeps the run's defaults of its other keys.
         let train = RunConfig::from_toml("[online.train]\nlr = 0.001\n").unwrap();
         assert_eq!(train.online.train.lr, 0.001);
-        assert_eq!(train.online.train.batch_size, ONLINE_BATCH_CUBES);
+        assert_eq!(train.online.train.batch_size, 16);
         assert!(RunConfig::from_toml("bogus = 1\n").is_err());
         assert!(RunConfig::from_toml("[graph]\nbogus = 1\n").is_err());
         assert!(RunConfig::from_toml("[graph]\ncycle_period_s = \"x\"\n").is_err());
         assert!(RunConfig::from_toml("[graph\n").is_err());
+        // A world family applies to the training run and, by default, to the held-out scenes
+        // with the same world seed (one robot, one kind of world); the scenes keep their seeds.
+        let today = RunConfig::default();
+        let untuned = RunConfig::from_toml("[sim]\nworld = \"untuned\"\nworld_seed = 3\n").unwrap();
+        let (a, b) = (
+            untuned.training_sim(SceneArg::Dense, 0, 1.0),
+            untuned.test_sim(SceneArg::Dense, 1000),
+        );
+        let plain = today.training_sim(SceneArg::Dense, 0, 1.0);
+        assert_ne!(a.lidar.intensity, plain.lidar.intensity);
+        assert_ne!(a.lidar.mount_xyz, plain.lidar.mount_xyz);
+        assert_eq!(a.lidar.intensity, b.lidar.intensity);
+        assert_eq!(a.lidar.mount_xyz, b.lidar.mount_xyz);
+        assert_eq!(a.scene.seed, plain.scene.seed);
+        assert_ne!(a.scene.seed, b.scene.seed);
+        let other = RunConfig::from_toml("[sim]\nworld = \"untuned\"\nworld_seed = 4\n").unwrap();
+        assert_ne!(
+            other.training_sim(SceneArg::Dense, 0, 1.0).lidar.intensity,
+            a.lidar.intensity
+        );
+        assert!(RunConfig::from_toml("[sim]\nworld = \"bogus\"\n").is_err());
         let net = RunConfig::from_toml("[net]\nbase_width = 4\nlevels = 2\n").unwrap();
         let n = net.online_net();
         assert_eq!((n.base_width, n.levels, n.convs_per_level), (4, 2, 2));

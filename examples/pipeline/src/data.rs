@@ -151,13 +151,43 @@ pub fn read_labelled_csv(
     set: &FeatureSet,
     resolution: f64,
 ) -> Result<Vec<LabelledVoxel>> {
+    let table = read_voxel_table(path, resolution)?;
+    let Some(labels) = &table.labels else {
+        bail!("{}: no `label` column (1 TR, 0 NTR)", path.display());
+    };
+    check_features(&table, set, path)?;
+    Ok(table
+        .voxels()
+        .into_iter()
+        .zip(labels)
+        .map(|((k, v), l)| (k, v, Some(l.label)))
+        .collect())
+}
+
+/// Reads the voxels of a voxel CSV (labelled or not), checking that it has every feature of
+/// `set`.
+pub fn read_voxel_csv_features(
+    path: &Path,
+    set: &FeatureSet,
+    resolution: f64,
+) -> Result<Vec<(VoxelKey, Voxel)>> {
+    let table = read_voxel_table(path, resolution)?;
+    check_features(&table, set, path)?;
+    Ok(table.voxels())
+}
+
+fn read_voxel_table(path: &Path, resolution: f64) -> Result<voxmap::VoxelTable> {
     if !path.exists() {
         bail!("{}: no such file", path.display());
     }
     let table = voxmap::read_voxel_csv(path, resolution)?;
-    let Some(labels) = &table.labels else {
-        bail!("{}: no `label` column (1 TR, 0 NTR)", path.display());
-    };
+    if table.keys.is_empty() {
+        bail!("{}: no voxels", path.display());
+    }
+    Ok(table)
+}
+
+fn check_features(table: &voxmap::VoxelTable, set: &FeatureSet, path: &Path) -> Result<()> {
     let missing: Vec<&str> = set
         .names()
         .iter()
@@ -171,15 +201,7 @@ pub fn read_labelled_csv(
             missing.join(", ")
         );
     }
-    if table.keys.is_empty() {
-        bail!("{}: no voxels", path.display());
-    }
-    Ok(table
-        .voxels()
-        .into_iter()
-        .zip(labels)
-        .map(|((k, v), l)| (k, v, Some(l.label)))
-        .collect())
+    Ok(())
 }
 
 /// Scores an ensemble's mean p(TR) on the labelled voxels of `samples` at `threshold`.

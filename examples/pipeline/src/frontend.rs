@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result};
 use colmap::Label;
-use colmap::{ColMapConfig, RobotBox, StateLog};
+use colmap::{ColMapConfig, StateLog};
 use forest_sim::VoxelSource;
 use nalgebra::{Isometry3, Point3};
 use ograph::{OGraph, OGraphConfig, SnapshotBuffer, UpdateReport, VoxelFilter};
@@ -16,7 +16,7 @@ use serde::Serialize;
 use trav_net::ConfusionMatrix;
 use voxmap::{VoxMapConfig, VoxelKey, VoxelMap};
 
-use crate::report::SourceErrors;
+use crate::recording::RobotBoxes;
 use crate::source::{Event, Source};
 
 /// Seconds a cycle boundary may come early (pose times are rounded to 1 µs).
@@ -113,6 +113,52 @@ pub struct LabelQuality {
     pub by_source: Vec<SourceErrors>,
 }
 
+/// Voxels of one source (the simulator's ground truth: the ground or an object kind) and one
+/// true class, and how many of them a model predicts (or the self-supervision labels) TR.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct SourceErrors {
+    /// `ground` or the object kind (`trunk`, `bush`, …).
+    pub source: String,
+    /// The true class, `TR` or `NTR`.
+    pub truth: String,
+    /// Voxels of this source and class.
+    pub voxels: usize,
+    /// Of which predicted (or labelled) TR.
+    pub tr: usize,
+}
+
+impl SourceErrors {
+    /// Tallies `(source, true label 1 TR / 0 NTR, predicted or labelled TR)` triples, sorted by source, then
+    /// NTR before TR.
+    pub fn tally<'a>(rows: impl IntoIterator<Item = (&'a str, u8, bool)>) -> Vec<Self> {
+        let mut counts: std::collections::BTreeMap<(&str, u8), (usize, usize)> =
+            std::collections::BTreeMap::new();
+        for (source, label, tr) in rows {
+            let c = counts.entry((source, label)).or_default();
+            c.0 += 1;
+            c.1 += usize::from(tr);
+        }
+        counts
+            .into_iter()
+            .map(|((source, label), (voxels, tr))| Self {
+                source: source.to_string(),
+                truth: if label == 1 { "TR" } else { "NTR" }.to_string(),
+                voxels,
+                tr,
+            })
+            .collect()
+    }
+
+    /// Voxels the model gets wrong.
+    pub fn errors(&self) -> usize {
+        if self.truth == "TR" {
+            self.voxels - self.tr
+        } else {
+            self.tr
+        }
+    }
+}
+
 /// Ground truth per voxel key: label (1 TR, 0 NTR) and, from the simulator, its source.
 pub type Truth = HashMap<VoxelKey, (u8, Option<VoxelSource>)>;
 
@@ -167,10 +213,19 @@ impl LabelQuality {
 pub struct FrontEndConfig {
     /// Local map.
     pub map: VoxMapConfig,
-    /// Collision map.
+    /// Collision map, with the robot's boxes.
     pub colmap: ColMapConfig,
     /// Graph (its `cycle_period_s` is the cycle period δt).
     pub graph: OGraphConfig,
+}
+
+impl FrontEndConfig {
+    /// The config with the data's robot boxes (a recording's or the simulator's, base_link).
+    pub fn with_robot_boxes(mut self, boxes: RobotBoxes) -> Self {
+        self.colmap.robot_box = boxes.robot_box;
+        self.colmap.collision_box = boxes.collision_box;
+        self
+    }
 }
 
 /// The front end's state.
@@ -192,12 +247,9 @@ pub struct FrontEnd {
 }
 
 impl FrontEnd {
-    /// An empty front end; `boxes` are the data's robot boxes (`[min xyz, max xyz]`).
-    pub fn new(config: &FrontEndConfig, boxes: ([f64; 6], [f64; 6])) -> Result<Self> {
-        let b = |v: [f64; 6]| RobotBox::new([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+    /// An empty front end. The robot and collision boxes are `config.colmap`'s.
+    pub fn new(config: &FrontEndConfig) -> Result<Self> {
         let colmap = ColMapConfig {
-            robot_box: b(boxes.0),
-            collision_box: b(boxes.1),
             resolution: config.map.resolution,
             ..config.colmap.clone()
         };

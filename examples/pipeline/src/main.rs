@@ -5,13 +5,8 @@
 
 mod cmd;
 mod config;
-mod data;
-mod frontend;
 mod nav;
-mod ply;
-mod recording;
 mod report;
-mod source;
 
 use std::process::ExitCode;
 
@@ -38,6 +33,8 @@ enum Command {
     Train(cmd::learn::TrainArgs),
     /// Score a model on a labelled voxel CSV; prints JSON {mcc, f1, n}.
     Eval(cmd::learn::EvalArgs),
+    /// p(TR) of every voxel of a map (voxel CSV or recording) from a model: a TE cloud.
+    Predict(cmd::predict::PredictArgs),
     /// Build costmap files from a TE cloud CSV (x,y,z,prob).
     Costmap(cmd::costmap::CostmapArgs),
     /// Benchmarks.
@@ -51,6 +48,9 @@ enum BenchCommand {
     Map(cmd::map::BenchMapArgs),
     /// Time one submanifold 3×3×3 convolution, forward and forward + backward.
     Conv(cmd::learn::BenchConvArgs),
+    /// The four online strategies (bm0/bm1 × ca0/ca1) on the same data over several seeds:
+    /// the held-out MCC table (mean ± std), `OUT/strategies.json`.
+    Strategies(Box<cmd::strategies::StrategiesArgs>),
 }
 
 fn main() -> ExitCode {
@@ -94,8 +94,10 @@ fn run(cli: Cli) -> Result<()> {
         Command::Map(a) => cmd::map::cmd_map(&a),
         Command::Train(a) => cmd::learn::cmd_train(&a),
         Command::Eval(a) => cmd::learn::cmd_eval(&a),
+        Command::Predict(a) => cmd::predict::cmd_predict(&a),
         Command::Costmap(a) => cmd::costmap::cmd_costmap(&a),
         Command::Bench(BenchCommand::Map(a)) => cmd::map::cmd_bench_map(&a),
         Command::Bench(BenchCommand::Conv(a)) => cmd::learn::cmd_bench_conv(&a),
+        Command::Bench(BenchCommand::Strategies(a)) => cmd::strategies::cmd_strategies(&a),
     }
 }

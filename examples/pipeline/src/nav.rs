@@ -9,12 +9,12 @@
 //! the costmap window, through the same `costmap` pipeline (support surface, virtual cells,
 //! cost `c(p̄)`, the same inflation) and the same A* planner; only p(TR) per voxel differs.
 //!
-//! - **Learned**: p(TR) of every voxel from the trained model ([`predict_voxels`]).
+//! - **Learned**: p(TR) of every voxel from the trained model ([`Estimator`]).
 //! - **Geometric** (rigid world): a voxel column is an obstacle when it holds an *occupied*
 //!   voxel (returns and log-odds > 0, p_occ > 0.5) higher than
-//!   [`GeometricConfig::step_height_m`] above the local ground and at most
-//!   [`GeometricConfig::clearance_height_m`] above it (the local ground is the lowest voxel with
-//!   returns in the column's `(2r+1)²` neighbourhood, r = [`GeometricConfig::ground_radius_cells`],
+//!   [`RigidWorldConfig::step_height_m`] above the local ground and at most
+//!   [`RigidWorldConfig::clearance_height_m`] above it (the local ground is the lowest voxel with
+//!   returns in the column's `(2r+1)²` neighbourhood, r = [`RigidWorldConfig::ground_radius_cells`],
 //!   so the ground hidden under a stem still counts). Every voxel of an obstacle column gets
 //!   p = 0 (lethal), every other voxel p = 1. Grass, bushes and saplings are obstacles to it
 //!   exactly as trunks are: the rigid-world assumption.
@@ -57,53 +57,25 @@
 //! every rigid (NTR) object and lets it push through pliable vegetation, so a planner that
 //! refuses to enter grass and one that pushes through it take different routes.
 
-use std::collections::{HashMap, HashSet, VecDeque};
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use costmap::{
-    CellState, Costmap, CostmapBuilder, CostmapConfig, InflationConfig, NAV2_INSCRIBED,
-    PlannerConfig, TeVoxel, plan_on_grid,
+    Costmap, CostmapBuilder, CostmapConfig, GridPlanConfig, InflationConfig, NavGrid,
+    RigidWorldConfig, TeVoxel, rigid_world_probs,
 };
 use forest_sim::{
     CollisionState, DriftConfig, Driver, PathStatus, Scene, SimConfig, Simulator, VelocityCommand,
 };
 use nalgebra::{Isometry3, Point3, Vector3};
-use ograph::VoxelFilter;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use trav_net::Ensemble;
-use voxmap::{FeatureSet, VoxMapConfig, Voxel, VoxelKey, VoxelMap};
+use voxmap::{VoxMapConfig, VoxelMap};
 
-use crate::data::{CUBE_VOXELS, predict_voxels};
-
-/// The rigid-world (geometric occupancy) baseline's parameters.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct GeometricConfig {
-    /// Occupied voxels at most this high above the local ground are ground (roughness,
-    /// litter), metres. The simulated robot's body reaches the ground, so any rigid object
-    /// stops it: the step is small.
-    pub step_height_m: f64,
-    /// Occupied voxels higher than this above the local ground pass over the robot (its body
-    /// is 1.3 m tall), metres.
-    pub clearance_height_m: f64,
-    /// Radius of the neighbourhood whose lowest voxel with returns is a column's local
-    /// ground, cells.
-    pub ground_radius_cells: usize,
-}
-
-impl Default for GeometricConfig {
-    fn default() -> Self {
-        Self {
-            step_height_m: 0.15,
-            clearance_height_m: 1.4,
-            ground_radius_cells: 1,
-        }
-    }
-}
+use trav_pipeline::Estimator;
+use trav_pipeline::estimator::map_voxels;
 
 /// Autonomous navigation: goals, the loop's timing, failure detection and the baseline.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -196,7 +168,7 @@ pub struct NavConfig {
     /// Run the geometric baseline.
     pub geometric: bool,
     /// The geometric baseline's parameters.
-    pub baseline: GeometricConfig,
+    pub baseline: RigidWorldConfig,
 }
 
 impl Default for NavConfig {
@@ -238,7 +210,7 @@ impl Default for NavConfig {
             drift: false,
             learned: true,
             geometric: true,
-            baseline: GeometricConfig::default(),
+            baseline: RigidWorldConfig::default(),
         }
     }
 }
@@ -252,6 +224,14 @@ fn check(ok: bool, field: &str, value: impl std::fmt::Debug, reason: &str) -> Re
 }
 
 impl NavConfig {
+    /// How the navigation grid plans (unknown cells, escape radius).
+    pub fn grid_plan(&self) -> GridPlanConfig {
+        GridPlanConfig {
+            unknown_cost: self.unknown_cost,
+            escape_radius_m: self.escape_radius_m,
+        }
+    }
+
     /// Checks every field; the error names the first bad one (`nav.field = value: reason`).
     pub fn validate(&self) -> Result<()> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
@@ -341,13 +321,8 @@ impl NavConfig {
 /// Where p(TR) comes from.
 #[derive(Clone, Copy)]
 pub enum CostSource<'a> {
-    /// The trained model's p(TR) for every voxel.
-    Learned {
-        /// The model.
-        model: &'a Ensemble,
-        /// Its input features.
-        features: &'a FeatureSet,
-    },
+    /// The trained model's p(TR) for every voxel, from the pipeline's estimator.
+    Learned(&'a Estimator),
     /// The rigid-world occupancy baseline (see the module docs).
     Geometric,
 }
@@ -356,7 +331,7 @@ impl CostSource<'_> {
     /// `learned` or `geometric`.
     pub fn name(&self) -> &'static str {
         match self {
-            Self::Learned { .. } => "learned",
+            Self::Learned(_) => "learned",
             Self::Geometric => "geometric",
         }
     }
@@ -639,57 +614,6 @@ fn goal_is_free(scene: &Scene, config: &NavConfig, robot_height: f64, g: [f64; 2
         .is_empty()
 }
 
-/// The rigid-world p(TR) of voxels (see the module docs): 0 for every voxel of an obstacle
-/// column, 1 elsewhere.
-pub fn geometric_probs(
-    voxels: &[(VoxelKey, Voxel)],
-    resolution: f64,
-    config: &GeometricConfig,
-) -> Vec<f32> {
-    let mut lowest: HashMap<(i32, i32), i32> = HashMap::new();
-    for (k, _) in voxels {
-        lowest
-            .entry((k.x, k.y))
-            .and_modify(|z| *z = (*z).min(k.z))
-            .or_insert(k.z);
-    }
-    let r = config.ground_radius_cells as i32;
-    let ground = |x: i32, y: i32| -> i32 {
-        let mut g = i32::MAX;
-        for dy in -r..=r {
-            for dx in -r..=r {
-                if let Some(&z) = lowest.get(&(x + dx, y + dy)) {
-                    g = g.min(z);
-                }
-            }
-        }
-        g
-    };
-    let mut grounds: HashMap<(i32, i32), i32> = HashMap::with_capacity(lowest.len());
-    let mut obstacles: HashSet<(i32, i32)> = HashSet::new();
-    for (k, v) in voxels {
-        if !VoxelFilter::Occupied.keeps(v) {
-            continue;
-        }
-        let col = (k.x, k.y);
-        let g = *grounds.entry(col).or_insert_with(|| ground(k.x, k.y));
-        let h = f64::from(k.z - g) * resolution;
-        if h > config.step_height_m && h <= config.clearance_height_m {
-            obstacles.insert(col);
-        }
-    }
-    voxels
-        .iter()
-        .map(|(k, _)| {
-            if obstacles.contains(&(k.x, k.y)) {
-                0.0
-            } else {
-                1.0
-            }
-        })
-        .collect()
-}
-
 /// One navigating robot: simulator, local map, costmap builder.
 struct Robot<'a> {
     sim: Simulator,
@@ -738,12 +662,7 @@ impl<'a> Robot<'a> {
             setup.map.resolution,
             builder.config().max_cost(),
         )?;
-        let c = &setup.sim.robot.collision_box;
-        let bumper = Vector3::new(
-            0.5 * (c[0] + c[3]),
-            0.5 * (c[1] + c[4]),
-            0.5 * (c[2] + c[5]),
-        );
+        let bumper = setup.sim.robot.collision_box.center().coords;
         Ok(Self {
             sim,
             map,
@@ -772,7 +691,8 @@ impl<'a> Robot<'a> {
         let step = self.sim.step();
         let robot = Point3::from(step.pose.estimated.translation.vector);
         self.map.set_center(&robot);
-        self.map.integrate(&crate::source::sweep_rays(&step.sweep));
+        self.map
+            .integrate(&trav_pipeline::source::sweep_rays(&step.sweep));
         let collided = step.pose.collision == CollisionState::Collision;
         if collided && self.config.bump_memory {
             let p = step.pose.estimated * Point3::from(self.bumper);
@@ -787,34 +707,22 @@ impl<'a> Robot<'a> {
         let c = self.builder.config();
         let min = robot + Vector3::from(c.window_min);
         let max = robot + Vector3::from(c.window_max);
-        let mut voxels = self.map.voxels_in_aabb(&min, &max);
-        voxels.retain(|(_, v)| VoxelFilter::WithReturns.keeps(v));
+        let voxels = map_voxels(&self.map, &min, &max);
         if voxels.is_empty() {
             return Ok(None);
         }
         let t = Instant::now();
         let probs = match self.source {
-            CostSource::Learned { model, features } => {
-                predict_voxels(model, &voxels, features, 2 * CUBE_VOXELS)?
-            }
+            CostSource::Learned(estimator) => estimator.predict(&voxels)?,
             CostSource::Geometric => {
-                geometric_probs(&voxels, self.map.resolution(), &self.config.baseline)
+                rigid_world_probs(&voxels, self.map.resolution(), &self.config.baseline)
             }
         };
         self.estimate_s += t.elapsed().as_secs_f64();
         let te: Vec<TeVoxel> = voxels
             .iter()
             .zip(probs)
-            .map(|((k, _), p)| {
-                TeVoxel::new(
-                    *k,
-                    if p.is_finite() {
-                        p.clamp(0.0, 1.0)
-                    } else {
-                        0.0
-                    },
-                )
-            })
+            .map(|((k, _), p)| TeVoxel::new(*k, p))
             .collect();
         Ok(Some(
             self.builder
@@ -835,238 +743,13 @@ impl<'a> Robot<'a> {
             self.costmap_time = Some(now);
         }
         let robot = self.estimated();
-        Ok(match self.grid.plan(&robot, goal, self.config)? {
-            Some(points) if !points.is_empty() => Planned::Path(points),
-            _ => Planned::None,
-        })
-    }
-}
-
-/// The robot's navigation grid: a world-fixed 2D grid over the operating area holding the
-/// newest cost of every cell any costmap has covered (NaN = never seen), the inscribed flags
-/// and the cells near collision points. It outlives the robot-centric local map, so the
-/// planner remembers what the robot saw behind it.
-#[derive(Clone, Debug)]
-pub struct NavGrid {
-    /// World x, y of cell (0, 0)'s minimum corner, metres.
-    origin: [f64; 2],
-    resolution: f64,
-    cols: usize,
-    rows: usize,
-    cost: Vec<f32>,
-    inscribed: Vec<bool>,
-    bumped: Vec<bool>,
-    /// The highest finite cell cost (given to cells the robot must be able to leave).
-    max_cost: f32,
-}
-
-impl NavGrid {
-    /// An all-unknown grid over `area` (`[x_min, y_min, x_max, y_max]`, world frame, metres),
-    /// snapped outwards to the `resolution` grid.
-    pub fn new(area: [f64; 4], resolution: f64, max_cost: f32) -> Result<Self> {
-        let [x0, y0, x1, y1] = area;
-        let valid = resolution.is_finite()
-            && resolution > 0.0
-            && area.iter().all(|v| v.is_finite())
-            && x1 > x0
-            && y1 > y0;
-        if !valid {
-            bail!("navigation grid: bad area {area:?} or resolution {resolution}");
-        }
-        let origin = [
-            (x0 / resolution).floor() * resolution,
-            (y0 / resolution).floor() * resolution,
-        ];
-        let cols = ((x1 - origin[0]) / resolution).ceil() as usize;
-        let rows = ((y1 - origin[1]) / resolution).ceil() as usize;
-        let n = cols
-            .checked_mul(rows)
-            .filter(|&n| n <= costmap::MAX_CELLS)
-            .with_context(|| format!("navigation grid: {cols} x {rows} cells is too large"))?;
-        Ok(Self {
-            origin,
-            resolution,
-            cols,
-            rows,
-            cost: vec![f32::NAN; n],
-            inscribed: vec![false; n],
-            bumped: vec![false; n],
-            max_cost,
-        })
-    }
-
-    /// `(col, row)` of the cell holding world `(x, y)`, if inside.
-    pub fn cell_at(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let c = ((x - self.origin[0]) / self.resolution).floor();
-        let r = ((y - self.origin[1]) / self.resolution).floor();
-        (c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows)
-            .then_some((c as usize, r as usize))
-    }
-
-    /// World x, y of a cell's centre, metres.
-    pub fn cell_center(&self, col: usize, row: usize) -> [f64; 2] {
-        [
-            self.origin[0] + (col as f64 + 0.5) * self.resolution,
-            self.origin[1] + (row as f64 + 0.5) * self.resolution,
-        ]
-    }
-
-    /// The cost of the cell holding world `(x, y)` (NaN unknown), if inside.
-    #[cfg(test)]
-    pub fn cost_at(&self, x: f64, y: f64) -> Option<f32> {
-        self.cell_at(x, y)
-            .map(|(c, r)| self.cost[r * self.cols + c])
-    }
-
-    /// Copies every known cell of `local` (observed or virtual) into the grid.
-    pub fn update(&mut self, local: &Costmap) {
-        let nav2 = local.nav2_costs();
-        for (i, (&cost, state)) in local.costs().iter().zip(local.states()).enumerate() {
-            if *state == CellState::Unknown {
-                continue;
-            }
-            let p = local.cell_center(i % local.cols(), i / local.cols());
-            if let Some((c, r)) = self.cell_at(p.x, p.y) {
-                let j = r * self.cols + c;
-                self.cost[j] = cost;
-                self.inscribed[j] = nav2[i] == NAV2_INSCRIBED;
-            }
-        }
-    }
-
-    /// Makes the cells within `radius` of world `p` impassable (a collision point).
-    pub fn add_bump(&mut self, p: [f64; 2], radius: f64) {
-        let r = self.resolution;
-        let span = |v: f64, o: f64, n: usize| {
-            let lo = ((v - radius - o) / r).floor().max(0.0) as usize;
-            let hi = (((v + radius - o) / r).ceil().max(0.0) as usize).min(n);
-            lo..hi
-        };
-        for row in span(p[1], self.origin[1], self.rows) {
-            for col in span(p[0], self.origin[0], self.cols) {
-                let q = self.cell_center(col, row);
-                if (q[0] - p[0]).hypot(q[1] - p[1]) <= radius {
-                    self.bumped[row * self.cols + col] = true;
-                }
-            }
-        }
-    }
-
-    /// The path (world frame, the robot's cell left out) from `robot` to `goal`, or, when the
-    /// goal cannot be reached, to the reachable cell nearest it; `None` when that is the
-    /// robot's own cell or the robot is outside the grid. Unknown cells cost
-    /// `config.unknown_cost` (impassable at `inf`); inscribed and collision cells within
-    /// `config.escape_radius_m` of the robot cost the highest finite cost (so that a robot
-    /// close to an obstacle can leave), farther ones are impassable.
-    pub fn plan(
-        &self,
-        robot: &Point3<f64>,
-        goal: [f64; 2],
-        config: &NavConfig,
-    ) -> Result<Option<Vec<Point3<f64>>>> {
-        let Some(start) = self.cell_at(robot.x, robot.y) else {
-            return Ok(None);
-        };
-        let near_robot = |i: usize| {
-            let p = self.cell_center(i % self.cols, i / self.cols);
-            (p[0] - robot.x).hypot(p[1] - robot.y) <= config.escape_radius_m
-        };
-        let grid: Vec<f32> = (0..self.cost.len())
-            .map(|i| {
-                let c = self.cost[i];
-                let blocked = self.bumped[i] || (c.is_infinite() && self.inscribed[i]);
-                if blocked && near_robot(i) {
-                    self.max_cost.max(if c.is_finite() { c } else { 0.0 })
-                } else if self.bumped[i] {
-                    f32::INFINITY
-                } else if c.is_nan() {
-                    config.unknown_cost
-                } else {
-                    c
-                }
-            })
-            .collect();
-        let seen = reachable(&grid, self.cols, self.rows, start);
-        let goal_cell = self.cell_at(goal[0], goal[1]);
-        let target = match goal_cell {
-            Some((c, r)) if seen[r * self.cols + c] => (c, r),
-            _ => {
-                let mut best: Option<(f64, usize)> = None;
-                for (i, _) in seen.iter().enumerate().filter(|(_, s)| **s) {
-                    let p = self.cell_center(i % self.cols, i / self.cols);
-                    let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
-                    if best.is_none_or(|(bd, _)| d < bd) {
-                        best = Some((d, i));
-                    }
-                }
-                let Some((_, i)) = best else {
-                    return Ok(None);
-                };
-                (i % self.cols, i / self.cols)
-            }
-        };
-        if target == start {
-            return Ok(None);
-        }
-        let planner = PlannerConfig {
-            unknown_cost: None,
-            allow_corner_cutting: false,
-        };
-        let path = plan_on_grid(
-            &grid,
-            self.cols,
-            self.rows,
-            self.resolution,
-            start,
-            target,
-            &planner,
+        Ok(
+            match self.grid.plan(&robot, goal, &self.config.grid_plan())? {
+                Some(points) if !points.is_empty() => Planned::Path(points),
+                _ => Planned::None,
+            },
         )
-        .context("navigation planner")?;
-        Ok(path.map(|p| {
-            p.cells
-                .iter()
-                .skip(1)
-                .map(|&(c, r)| {
-                    let [x, y] = self.cell_center(c, r);
-                    Point3::new(x, y, robot.z)
-                })
-                .collect()
-        }))
     }
-}
-
-/// Cells reachable from `start` over finite costs with the planner's moves (8-connected, a
-/// diagonal step needs both cells it passes between), by breadth-first search.
-fn reachable(grid: &[f32], cols: usize, rows: usize, start: (usize, usize)) -> Vec<bool> {
-    let passable = |c: i64, r: i64| {
-        c >= 0
-            && r >= 0
-            && (c as usize) < cols
-            && (r as usize) < rows
-            && grid[r as usize * cols + c as usize].is_finite()
-    };
-    let mut seen = vec![false; grid.len()];
-    let mut queue = VecDeque::new();
-    seen[start.1 * cols + start.0] = true;
-    queue.push_back(start);
-    while let Some((c, r)) = queue.pop_front() {
-        let (c, r) = (c as i64, r as i64);
-        for (dc, dr) in costmap::NEIGHBOURS {
-            let (nc, nr) = (c + dc, r + dr);
-            if !passable(nc, nr) {
-                continue;
-            }
-            if dc != 0 && dr != 0 && !(passable(c + dc, r) && passable(c, r + dr)) {
-                continue;
-            }
-            let i = nr as usize * cols + nc as usize;
-            if !seen[i] {
-                seen[i] = true;
-                queue.push_back((nc as usize, nr as usize));
-            }
-        }
-    }
-    seen
 }
 
 /// Drives one cost source through `goals` from the scene's start.
@@ -1252,14 +935,14 @@ pub fn run_source(
 /// (when `config.geometric`), each from the scene's start through the same goals.
 pub fn navigate(
     setup: &NavSetup,
-    learned: Option<(&Ensemble, &FeatureSet)>,
+    learned: Option<&Estimator>,
     config: &NavConfig,
     seed: u64,
     say: &dyn Fn(&str),
 ) -> Result<NavReport> {
     config.validate()?;
     let b = &setup.sim.robot.robot_box;
-    let goals = sample_goals(&setup.scene, config, b[5] - b[2], seed)?;
+    let goals = sample_goals(&setup.scene, config, b.max[2] - b.min[2], seed)?;
     let [sx, sy, _] = setup.scene.start();
     let mut sources = Vec::new();
     if goals.is_empty() {
@@ -1271,8 +954,8 @@ pub fn navigate(
         });
     }
     let mut list = Vec::new();
-    if let (Some((model, features)), true) = (learned, config.learned) {
-        list.push(CostSource::Learned { model, features });
+    if let (Some(estimator), true) = (learned, config.learned) {
+        list.push(CostSource::Learned(estimator));
     }
     if config.geometric {
         list.push(CostSource::Geometric);
@@ -1309,7 +992,8 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use forest_sim::{Material, ObjectKind, ObjectShape, SceneObject, Terrain, Traversability};
-    use trav_net::{TravModel, TravNetConfig, default_cpu_device};
+    use trav_net::{Ensemble, TravModel, TravNetConfig, default_cpu_device};
+    use voxmap::FeatureSet;
 
     /// A flat 20 × 20 m scene around the origin, the robot at the origin facing +x.
     fn scene(objects: Vec<SceneObject>) -> Arc<Scene> {
@@ -1521,9 +1205,9 @@ mod tests {
             ),
             (
                 NavConfig {
-                    baseline: GeometricConfig {
+                    baseline: RigidWorldConfig {
                         clearance_height_m: 0.1,
-                        ..GeometricConfig::default()
+                        ..RigidWorldConfig::default()
                     },
                     ..NavConfig::default()
                 },
@@ -1549,107 +1233,6 @@ mod tests {
         let closed: NavConfig = toml::from_str("unknown_cost = inf\n").unwrap();
         assert!(closed.unknown_cost.is_infinite());
         closed.validate().unwrap();
-    }
-
-    #[test]
-    fn geometric_probs_mark_occupied_columns_above_the_ground() {
-        let res = 0.1;
-        let voxel = |log_odds: f32| {
-            let mut v = Voxel::unobserved(Point3::origin());
-            v.observed = true;
-            v.log_odds = log_odds;
-            v.sample_count = 1;
-            v
-        };
-        let mut voxels = Vec::new();
-        for x in 0..10 {
-            for y in 0..10 {
-                voxels.push((VoxelKey::new(x, y, 0), voxel(2.0)));
-            }
-        }
-        // A stem at (5, 5): occupied from 0.1 to 1.0 m; the ground under it is hidden.
-        voxels.retain(|(k, _)| *k != VoxelKey::new(5, 5, 0));
-        for z in 1..=10 {
-            voxels.push((VoxelKey::new(5, 5, z), voxel(1.0)));
-        }
-        // Seen-through vegetation (returns, but free) at 0.5 m; a branch at 2 m; a pebble at 0.2 m.
-        voxels.push((VoxelKey::new(2, 2, 5), voxel(-0.5)));
-        voxels.push((VoxelKey::new(7, 2, 20), voxel(3.0)));
-        voxels.push((VoxelKey::new(2, 7, 2), voxel(3.0)));
-        let loose = GeometricConfig {
-            step_height_m: 0.25,
-            clearance_height_m: 1.4,
-            ground_radius_cells: 1,
-        };
-        let p = geometric_probs(&voxels, res, &loose);
-        assert_eq!(p.len(), voxels.len());
-        for ((k, _), p) in voxels.iter().zip(&p) {
-            let expect = if (k.x, k.y) == (5, 5) { 0.0 } else { 1.0 };
-            assert_eq!(*p, expect, "{k:?}");
-        }
-        // A lower step height makes the pebble an obstacle too.
-        let strict = GeometricConfig {
-            step_height_m: 0.15,
-            ..loose
-        };
-        let p = geometric_probs(&voxels, res, &strict);
-        let pebble = voxels
-            .iter()
-            .position(|(k, _)| *k == VoxelKey::new(2, 7, 2))
-            .unwrap();
-        assert_eq!(p[pebble], 0.0);
-    }
-
-    #[test]
-    fn nav_grid_plans_around_lethal_cells_to_the_nearest_reachable_cell() {
-        let mut grid = NavGrid::new([0.0, 0.0, 2.0, 2.0], 0.1, 11.0).unwrap();
-        assert_eq!((grid.cols, grid.rows), (20, 20));
-        grid.cost.iter_mut().for_each(|c| *c = 1.0);
-        // A lethal ring (0.25 m <= d <= 0.4 m) around the goal: it cannot be reached.
-        let goal = [1.45, 1.45];
-        for r in 0..20 {
-            for c in 0..20 {
-                let p = grid.cell_center(c, r);
-                let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
-                if (0.25..=0.4).contains(&d) {
-                    grid.cost[r * 20 + c] = f32::INFINITY;
-                }
-            }
-        }
-        grid.add_bump([0.85, 0.55], 0.2);
-        let config = NavConfig::default();
-        let robot = Point3::new(0.25, 0.25, 0.3);
-        let path = grid.plan(&robot, goal, &config).unwrap().unwrap();
-        // Brute force: the passable cells outside the ring and the bump, nearest the goal.
-        let mut best = f64::INFINITY;
-        for r in 0..20 {
-            for c in 0..20 {
-                let p = grid.cell_center(c, r);
-                let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
-                if d > 0.4 && !grid.bumped[r * 20 + c] {
-                    best = best.min(d);
-                }
-            }
-        }
-        let end = path.last().unwrap();
-        assert!(((end.x - goal[0]).hypot(end.y - goal[1]) - best).abs() < 1e-9);
-        for p in &path {
-            assert!(grid.cost_at(p.x, p.y).unwrap().is_finite());
-            assert!((p.x - 0.85).hypot(p.y - 0.55) > 0.2 - 1e-9, "{p:?}");
-        }
-        // Consecutive cells are neighbours.
-        for w in path.windows(2) {
-            assert!((w[0].x - w[1].x).abs() < 0.11 && (w[0].y - w[1].y).abs() < 0.11);
-        }
-        // Unknown cells are impassable without an unknown cost: walled in, no path.
-        grid.cost.iter_mut().for_each(|c| *c = f32::NAN);
-        let closed = NavConfig {
-            unknown_cost: f32::INFINITY,
-            ..NavConfig::default()
-        };
-        assert!(grid.plan(&robot, goal, &closed).unwrap().is_none());
-        assert!(grid.plan(&robot, goal, &config).unwrap().is_some());
-        assert!(NavGrid::new([0.0, 0.0, -1.0, 2.0], 0.1, 11.0).is_err());
     }
 
     #[test]
@@ -1704,25 +1287,21 @@ mod tests {
             .with_levels(2);
         let model = Ensemble {
             members: vec![
-                TravModel::untrained(net, crate::data::feature_names(&set), &default_cpu_device())
-                    .unwrap(),
+                TravModel::untrained(
+                    net,
+                    trav_pipeline::data::feature_names(&set),
+                    &default_cpu_device(),
+                )
+                .unwrap(),
             ],
         };
+        let estimator = Estimator::new(std::sync::Arc::new(model), set).unwrap();
         let s = setup(scene(vec![]));
         let config = NavConfig {
             goal_timeout_s: 6.0,
             ..quick()
         };
-        let run = run_source(
-            &s,
-            CostSource::Learned {
-                model: &model,
-                features: &set,
-            },
-            &[[2.0, 0.0]],
-            &config,
-        )
-        .unwrap();
+        let run = run_source(&s, CostSource::Learned(&estimator), &[[2.0, 0.0]], &config).unwrap();
         assert_eq!(run.source, "learned");
         let row = &run.goals[0];
         assert!(row.replans >= 1, "{row:?}");
@@ -1743,6 +1322,8 @@ mod measure {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use crate::config::{RunConfig, SceneArg};
+    use trav_net::Ensemble;
+    use voxmap::FeatureSet;
 
     #[test]
     #[ignore = "a measurement on the default scene, minutes of wall time"]
@@ -1764,19 +1345,15 @@ mod measure {
             Err(_) => run.nav.clone(),
         };
         let seed = std::env::var("NAV_SEED").map_or(config.seed, |v| v.parse().unwrap());
-        let model = std::env::var("NAV_MODEL").ok().map(|dir| {
-            let m = trav_net::TravModel::load(&dir, &trav_net::default_cpu_device()).unwrap();
-            Ensemble { members: vec![m] }
-        });
         let set = FeatureSet::parse(&run.features).unwrap();
+        let estimator = std::env::var("NAV_MODEL").ok().map(|dir| {
+            let m = trav_net::TravModel::load(&dir, &trav_net::default_cpu_device()).unwrap();
+            Estimator::new(Arc::new(Ensemble { members: vec![m] }), set.clone()).unwrap()
+        });
         let t = Instant::now();
-        let report = navigate(
-            &setup,
-            model.as_ref().map(|m| (m, &set)),
-            &config,
-            seed,
-            &|m| eprintln!("{m}"),
-        )
+        let report = navigate(&setup, estimator.as_ref(), &config, seed, &|m| {
+            eprintln!("{m}")
+        })
         .unwrap();
         for s in &report.sources {
             for g in &s.goals {

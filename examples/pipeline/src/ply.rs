@@ -1,5 +1,6 @@
 //! A small, strict PLY codec for point clouds: `ascii` and `binary_little_endian` reading of the
-//! vertex element with any scalar property types, and binary writing.
+//! vertex element with any scalar property types, and binary little-endian writing. The one PLY
+//! reader and writer of the workspace: recording scans ([`crate::recording`]) and TE clouds.
 
 use std::io::{BufRead, BufReader, Read, Write};
 use std::path::Path;
@@ -9,13 +10,21 @@ use anyhow::{Context, Result, bail};
 /// A scalar PLY property type.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum PlyType {
+    /// `char` / `int8`.
     I8,
+    /// `uchar` / `uint8`.
     U8,
+    /// `short` / `int16`.
     I16,
+    /// `ushort` / `uint16`.
     U16,
+    /// `int` / `int32`.
     I32,
+    /// `uint` / `uint32`.
     U32,
+    /// `float` / `float32`.
     F32,
+    /// `double` / `float64`.
     F64,
 }
 
@@ -32,6 +41,20 @@ impl PlyType {
             "double" | "float64" => Self::F64,
             _ => return None,
         })
+    }
+
+    /// The type's name in a PLY header (`uchar`, `float`, `double`, …).
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::I8 => "char",
+            Self::U8 => "uchar",
+            Self::I16 => "short",
+            Self::U16 => "ushort",
+            Self::I32 => "int",
+            Self::U32 => "uint",
+            Self::F32 => "float",
+            Self::F64 => "double",
+        }
     }
 
     fn size(&self) -> usize {
@@ -53,6 +76,21 @@ impl PlyType {
             Self::U32 => u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
             Self::F32 => f32::from_le_bytes([b[0], b[1], b[2], b[3]]) as f64,
             Self::F64 => f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]),
+        }
+    }
+
+    /// `v` stored as this type, little endian: floats rounded to the type's precision,
+    /// integers saturated to its range (fractions truncated).
+    fn write_le(&self, v: f64, w: &mut impl Write) -> std::io::Result<()> {
+        match self {
+            Self::I8 => w.write_all(&(v as i8).to_le_bytes()),
+            Self::U8 => w.write_all(&(v as u8).to_le_bytes()),
+            Self::I16 => w.write_all(&(v as i16).to_le_bytes()),
+            Self::U16 => w.write_all(&(v as u16).to_le_bytes()),
+            Self::I32 => w.write_all(&(v as i32).to_le_bytes()),
+            Self::U32 => w.write_all(&(v as u32).to_le_bytes()),
+            Self::F32 => w.write_all(&(v as f32).to_le_bytes()),
+            Self::F64 => w.write_all(&v.to_le_bytes()),
         }
     }
 }
@@ -218,52 +256,83 @@ pub fn read_ply(path: &Path) -> Result<PlyCloud> {
 }
 
 /// One property of a PLY file to write.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PlyColumn<'a> {
     /// Property name.
     pub name: &'a str,
-    /// Stored type (`F32`, `F64` or `U8`).
+    /// Stored type.
     pub ty: PlyType,
 }
 
 /// A header element: name, count, properties.
 type Element = (String, usize, Vec<(String, PlyType)>);
 
-/// Writes a binary little-endian PLY file with one vertex element, atomically.
+/// Writes a binary little-endian PLY file with one vertex element, atomically: the header
+/// lists `columns` in order, then `rows` records of `value(row, column)` stored as each
+/// column's type ([`write_ply_with_comments`] without comments).
 ///
 /// # Errors
-/// If the file cannot be written.
+/// If the file cannot be written, naming it.
 pub fn write_ply(
     path: &Path,
     columns: &[PlyColumn<'_>],
     rows: usize,
     value: impl Fn(usize, usize) -> f64,
 ) -> Result<()> {
+    write_ply_with_comments(path, &[], columns, rows, value)
+}
+
+/// Writes a binary little-endian PLY file with one vertex element, atomically (to
+/// `NAME.ply.tmp`, then renamed): `ply`, the format line, one `comment` line per entry of
+/// `comments`, `element vertex {rows}`, a `property` line per column, `end_header`, then `rows`
+/// records of `value(row, column)` stored as each column's type (integers saturate).
+///
+/// # Examples
+/// ```no_run
+/// use trav_pipeline::ply::{PlyColumn, PlyType, read_ply, write_ply_with_comments};
+///
+/// let columns = [
+///     PlyColumn { name: "x", ty: PlyType::F64 },
+///     PlyColumn { name: "label", ty: PlyType::U8 },
+/// ];
+/// write_ply_with_comments("two.ply".as_ref(), &["two points"], &columns, 2, |r, j| {
+///     [[0.5, 1.0], [1.5, 0.0]][r][j]
+/// })?;
+/// let cloud = read_ply("two.ply".as_ref())?;
+/// assert_eq!(cloud.values, vec![0.5, 1.0, 1.5, 0.0]);
+/// # Ok::<(), anyhow::Error>(())
+/// ```
+///
+/// # Errors
+/// A comment with a line break, or a write failure, naming the file.
+pub fn write_ply_with_comments(
+    path: &Path,
+    comments: &[&str],
+    columns: &[PlyColumn<'_>],
+    rows: usize,
+    value: impl Fn(usize, usize) -> f64,
+) -> Result<()> {
+    let mut header = String::from("ply\nformat binary_little_endian 1.0\n");
+    for c in comments {
+        if c.contains(['\n', '\r']) {
+            bail!("{}: PLY comment `{c}` spans lines", path.display());
+        }
+        header.push_str(&format!("comment {c}\n"));
+    }
+    header.push_str(&format!("element vertex {rows}\n"));
+    for c in columns {
+        header.push_str(&format!("property {} {}\n", c.ty.name(), c.name));
+    }
+    header.push_str("end_header\n");
     let tmp = path.with_extension("ply.tmp");
     let mut w = std::io::BufWriter::new(
         std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?,
     );
-    let mut header = format!("ply\nformat binary_little_endian 1.0\nelement vertex {rows}\n");
-    for c in columns {
-        let t = match c.ty {
-            PlyType::F32 => "float",
-            PlyType::F64 => "double",
-            PlyType::U8 => "uchar",
-            _ => "int",
-        };
-        header.push_str(&format!("property {t} {}\n", c.name));
-    }
-    header.push_str("end_header\n");
     let mut body = || -> std::io::Result<()> {
         w.write_all(header.as_bytes())?;
         for r in 0..rows {
             for (j, c) in columns.iter().enumerate() {
-                let v = value(r, j);
-                match c.ty {
-                    PlyType::F32 => w.write_all(&(v as f32).to_le_bytes())?,
-                    PlyType::F64 => w.write_all(&v.to_le_bytes())?,
-                    PlyType::U8 => w.write_all(&[v.clamp(0.0, 255.0) as u8])?,
-                    _ => w.write_all(&(v as i32).to_le_bytes())?,
-                }
+                c.ty.write_le(value(r, j), &mut w)?;
             }
         }
         w.flush()

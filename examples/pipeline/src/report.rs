@@ -9,7 +9,9 @@ use serde::Serialize;
 use trav_net::{ConfusionMatrix, CycleReport, Scores};
 use voxmap::VoxelKey;
 
-use crate::frontend::GraphCycle;
+pub use trav_pipeline::estimator::prob_color;
+use trav_pipeline::frontend::GraphCycle;
+pub use trav_pipeline::frontend::SourceErrors;
 
 /// One training cycle of the online learner, scored on the held-out set.
 #[derive(Clone, Debug, Serialize)]
@@ -98,52 +100,6 @@ pub struct Metrics {
     pub n: u64,
     /// Confusion matrix (positive = TR).
     pub confusion: ConfusionMatrix,
-}
-
-/// Voxels of one source (the simulator's ground truth: the ground or an object kind) and one
-/// true class, and how many of them a model predicts (or the self-supervision labels) TR.
-#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
-pub struct SourceErrors {
-    /// `ground` or the object kind (`trunk`, `bush`, …).
-    pub source: String,
-    /// The true class, `TR` or `NTR`.
-    pub truth: String,
-    /// Voxels of this source and class.
-    pub voxels: usize,
-    /// Of which predicted (or labelled) TR.
-    pub tr: usize,
-}
-
-impl SourceErrors {
-    /// Tallies `(source, true label 1 TR / 0 NTR, predicted or labelled TR)` triples, sorted by source, then
-    /// NTR before TR.
-    pub fn tally<'a>(rows: impl IntoIterator<Item = (&'a str, u8, bool)>) -> Vec<Self> {
-        let mut counts: std::collections::BTreeMap<(&str, u8), (usize, usize)> =
-            std::collections::BTreeMap::new();
-        for (source, label, tr) in rows {
-            let c = counts.entry((source, label)).or_default();
-            c.0 += 1;
-            c.1 += usize::from(tr);
-        }
-        counts
-            .into_iter()
-            .map(|((source, label), (voxels, tr))| Self {
-                source: source.to_string(),
-                truth: if label == 1 { "TR" } else { "NTR" }.to_string(),
-                voxels,
-                tr,
-            })
-            .collect()
-    }
-
-    /// Voxels the model gets wrong.
-    pub fn errors(&self) -> usize {
-        if self.truth == "TR" {
-            self.voxels - self.tr
-        } else {
-            self.tr
-        }
-    }
 }
 
 /// A model's scores on one held-out scene.
@@ -246,16 +202,6 @@ pub fn base64(bytes: &[u8]) -> String {
         }
     }
     s
-}
-
-/// Colour of p(TR): red (0) through yellow to green (1).
-pub fn prob_color(p: f32) -> [u8; 3] {
-    let p = p.clamp(0.0, 1.0);
-    if p < 0.5 {
-        [220, (440.0 * p) as u8, 40]
-    } else {
-        [(220.0 * (2.0 - 2.0 * p)) as u8, 200, 40]
-    }
 }
 
 /// A PNG top view of a TE map: per voxel column the mean p(TR), coloured; the robot in blue.

@@ -11,7 +11,7 @@ use forest_sim::{CollisionState, PoseSample, SimConfig, Simulator, Sweep};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use voxmap::Ray;
 
-use crate::recording::Recording;
+use crate::recording::{Recording, RobotBoxes};
 
 /// One input of the pipeline.
 #[derive(Clone, Debug)]
@@ -63,8 +63,8 @@ pub trait Source {
     fn next_event(&mut self) -> Result<Option<Event>>;
     /// Time of the first event and length of the stream, seconds (for progress and pacing).
     fn span(&self) -> (f64, f64);
-    /// The robot boxes `(robot_box, collision_box)` of the data, `[min xyz, max xyz]` in base_link.
-    fn robot_boxes(&self) -> ([f64; 6], [f64; 6]);
+    /// The robot boxes of the data (base_link): the recording's `[robot]` or the simulator's.
+    fn robot_boxes(&self) -> RobotBoxes;
 }
 
 /// Rounds a pose sample as a recording stores it (`poses.tum`: time to 1 µs, translation and
@@ -92,8 +92,7 @@ pub struct SimSource {
     sim: Simulator,
     start: f64,
     duration: f64,
-    robot_box: [f64; 6],
-    collision_box: [f64; 6],
+    boxes: RobotBoxes,
     pending: VecDeque<Event>,
     started: bool,
 }
@@ -103,15 +102,16 @@ impl SimSource {
     pub fn new(config: SimConfig) -> Result<Self> {
         let start = config.start_time;
         let duration = config.duration_s;
-        let robot_box = config.robot.robot_box;
-        let collision_box = config.robot.collision_box;
+        let boxes = RobotBoxes {
+            robot_box: config.robot.robot_box,
+            collision_box: config.robot.collision_box,
+        };
         let sim = Simulator::new(config).context("simulator")?;
         Ok(Self {
             sim,
             start,
             duration,
-            robot_box,
-            collision_box,
+            boxes,
             pending: VecDeque::new(),
             started: false,
         })
@@ -151,8 +151,8 @@ impl Source for SimSource {
         (self.start, self.duration)
     }
 
-    fn robot_boxes(&self) -> ([f64; 6], [f64; 6]) {
-        (self.robot_box, self.collision_box)
+    fn robot_boxes(&self) -> RobotBoxes {
+        self.boxes
     }
 }
 
@@ -219,10 +219,7 @@ impl Source for ReplaySource {
         (first, t.last().copied().unwrap_or(first) - first)
     }
 
-    fn robot_boxes(&self) -> ([f64; 6], [f64; 6]) {
-        (
-            self.rec.meta.robot.robot_box,
-            self.rec.meta.robot.collision_box,
-        )
+    fn robot_boxes(&self) -> RobotBoxes {
+        self.rec.meta.robot
     }
 }

@@ -300,6 +300,59 @@ fn simulate_map_train_eval_costmap_happy_path() {
     let mcc = v["mcc"].as_f64().unwrap();
     assert!((-1.0..=1.0).contains(&mcc) && (0.0..=1.0).contains(&v["f1"].as_f64().unwrap()));
 
+    // `predict`: the TE cloud of the map's voxels with returns (every row with --all-voxels),
+    // p(TR) in [0, 1], which `costmap` reads.
+    let c = table.features.len();
+    let col = |name: &str| {
+        table
+            .features
+            .names()
+            .iter()
+            .position(|n| n.as_str() == name)
+            .unwrap()
+    };
+    let (samples, secondary) = (col("mean_count"), col("secondary_sample_count"));
+    let with_returns = (0..table.keys.len())
+        .filter(|&i| table.values[i * c + samples] > 0.0 || table.values[i * c + secondary] > 0.0)
+        .count();
+    assert!(with_returns > 0);
+    let te_pred = dir.path().join("pred.csv");
+    run_ok(&[
+        "predict",
+        "--model",
+        m,
+        "--data",
+        csv.to_str().unwrap(),
+        "--out",
+        te_pred.to_str().unwrap(),
+    ]);
+    let points = costmap::read_te_cloud_csv(&te_pred).unwrap();
+    assert_eq!(points.len(), with_returns);
+    assert!(points.iter().all(|p| (0.0..=1.0).contains(&p.prob)));
+    let all = dir.path().join("all.ply");
+    run_ok(&[
+        "predict",
+        "--model",
+        m,
+        "--recording",
+        r,
+        "--all-voxels",
+        "--out",
+        all.to_str().unwrap(),
+    ]);
+    assert!(std::fs::read(&all).unwrap().starts_with(b"ply\n"));
+    let cm_pred = dir.path().join("cm-pred");
+    run_ok(&[
+        "costmap",
+        "--te-cloud",
+        te_pred.to_str().unwrap(),
+        "--robot",
+        "0,0,0",
+        "--out",
+        cm_pred.to_str().unwrap(),
+    ]);
+    assert!(cm_pred.join("costmap.png").exists());
+
     // A TE cloud: flat traversable ground and one lethal post at x = 1 m.
     let te = dir.path().join("te.csv");
     let mut s = String::from("x,y,z,prob\n");
@@ -493,6 +546,29 @@ fn run_end_to_end_beats_a_random_model() {
         .filter_map(|c| c["mcc"].as_f64())
         .fold(f64::NEG_INFINITY, f64::max);
     assert!((-1.0..=1.0).contains(&mcc), "final MCC {mcc}");
+    // The final model is the newest published one: the same scores on the same held-out set
+    // as the last cycle that published (a stale or untrained final model would differ).
+    let last = v["cycles"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .rev()
+        .find_map(|c| c["mcc"].as_f64())
+        .unwrap();
+    assert!(
+        (mcc - last).abs() < 1e-9,
+        "final MCC {mcc} vs last cycle {last}"
+    );
+    assert_eq!(
+        v["final"]["confusion"],
+        v["cycles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .rev()
+            .find(|c| c["mcc"].is_f64())
+            .unwrap()["confusion"]
+    );
     assert!(
         best > 0.0 && best > random,
         "best cycle MCC {best} (final {mcc}) should beat a random guess and the untrained model ({random})"
@@ -673,7 +749,7 @@ fn bad_commands_are_one_line_exit_2() {
     std::fs::write(&no_feature, "x,y,z,label,hit_count\n0.05,0.05,0.05,1,3\n").unwrap();
     assert_fails_with(
         &["train", "--data", no_feature.to_str().unwrap(), "--out", o],
-        "miss_count",
+        "permeability",
     );
     assert_fails_with(
         &["eval", "--model", "/no/such/model", "--data", u],
@@ -689,7 +765,7 @@ fn bad_commands_are_one_line_exit_2() {
             "--data",
             u,
         ],
-        "manifest",
+        "checkpoint.json",
     );
     assert_fails_with(
         &[
@@ -838,4 +914,108 @@ fn run_navigates_with_the_learned_and_the_geometric_costmap() {
     assert!(v["timing"]["navigation_s"].as_f64().unwrap() > 0.0);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();
     assert!(html.contains("Point-to-point navigation"));
+}
+
+#[test]
+fn bench_strategies_runs_the_four_strategies_on_the_same_data() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let c = cfg.to_str().unwrap();
+    let base = dir.path().join("base");
+    run_ok(&[
+        "run",
+        "--quiet",
+        "--minutes",
+        "0.3",
+        "--config",
+        c,
+        "--out",
+        base.to_str().unwrap(),
+    ]);
+    let root = dir.path().join("strategies");
+    let model = base.join("model");
+    let text = run_ok(&[
+        "bench",
+        "strategies",
+        "--quiet",
+        "--seeds",
+        "1,2",
+        "--minutes",
+        "0.3",
+        "--base-model",
+        model.to_str().unwrap(),
+        "--config",
+        c,
+        "--out",
+        root.to_str().unwrap(),
+    ]);
+    // The table: a header, a separator and the four strategies in the paper's order.
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 6, "{text}");
+    for (line, s) in lines[2..]
+        .iter()
+        .zip(["bm0-ca0", "bm0-ca1", "bm1-ca0", "bm1-ca1"])
+    {
+        assert!(line.starts_with(&format!("| {s} | 2 |")), "{line}");
+    }
+    let v = read_json(&root.join("strategies.json"));
+    let runs = v["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 8);
+    for seed in [1, 2] {
+        let of_seed: Vec<serde_json::Value> = runs
+            .iter()
+            .filter(|r| r["seed"] == seed)
+            .map(|r| {
+                read_json(&std::path::Path::new(r["out"].as_str().unwrap()).join("report.json"))
+            })
+            .collect();
+        assert_eq!(of_seed.len(), 4);
+        // Each run ran its strategy, on the same data and the same held-out set as the others.
+        for (report, run) in of_seed
+            .iter()
+            .zip(runs.iter().filter(|r| r["seed"] == seed))
+        {
+            assert_eq!(report["strategy"], run["strategy"]);
+            assert_eq!(report["final"]["mcc"], run["mcc"]);
+        }
+        let nodes = |r: &serde_json::Value| -> Vec<u64> {
+            r["graph_cycles"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|g| g["nodes"].as_u64().unwrap())
+                .collect()
+        };
+        for r in &of_seed[1..] {
+            assert_eq!(nodes(r), nodes(&of_seed[0]));
+            assert_eq!(r["test"]["voxels"], of_seed[0]["test"]["voxels"]);
+            assert_eq!(r["source"], of_seed[0]["source"]);
+        }
+    }
+    // Each row's mean is the mean of its runs' final MCC.
+    for row in v["rows"].as_array().unwrap() {
+        let of: Vec<f64> = runs
+            .iter()
+            .filter(|r| r["strategy"] == row["strategy"])
+            .map(|r| r["mcc"].as_f64().unwrap())
+            .collect();
+        let mean = of.iter().sum::<f64>() / of.len() as f64;
+        assert!((row["mcc_mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+    }
+    // bm1-* needs the base model.
+    let o = bin()
+        .args([
+            "bench",
+            "strategies",
+            "--quiet",
+            "--config",
+            c,
+            "--out",
+            root.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--base-model"));
 }

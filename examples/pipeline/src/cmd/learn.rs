@@ -6,11 +6,11 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
 use trav_net::{
-    BenchCase, Ensemble, TrainConfig, TravModel, TravNetConfig, default_cpu_device, train_offline,
+    BenchCase, Ensemble, TrainConfig, TravNetConfig, default_cpu_device, train_offline,
 };
 use voxmap::FeatureSet;
 
-use crate::data::{
+use trav_pipeline::data::{
     CUBE_VOXELS, feature_names, feature_set_of, read_labelled_csv, read_labelled_csvs, score, tile,
 };
 
@@ -26,8 +26,9 @@ pub struct TrainArgs {
     /// Maximum epochs (early stop on the training loss).
     #[arg(long, default_value_t = 150)]
     epochs: usize,
-    /// Input features: a feature-set name (`ohm`, `ohm_ratio`, `occ_int_hm_mr`) or a comma-separated list.
-    #[arg(long, default_value = "ohm")]
+    /// Input features: a feature-set name (`ohm_ratio`, the default everywhere; `ohm`, the
+    /// paper's; `occ_int_hm_mr`) or a comma-separated list.
+    #[arg(long, default_value = "ohm_ratio")]
     features: String,
     /// Base width C of the UNet (16 offline, per the paper).
     #[arg(long, default_value_t = 16)]
@@ -134,17 +135,12 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         bail!("{}: model directory does not exist", a.model.display());
     }
     let device = default_cpu_device();
-    let model = TravModel::load(&a.model, &device)?;
-    let set = feature_set_of(&model.feature_names, &a.model)?;
+    let model = Ensemble::load(&a.model, &device)?;
+    let names = model.members.first().map(|m| m.feature_names.clone());
+    let set = feature_set_of(&names.unwrap_or_default(), &a.model)?;
     let voxels = read_labelled_csv(&a.data, &set, a.resolution)?;
     let samples = tile(&voxels, &set, CUBE_VOXELS, 0, true);
-    let s = score(
-        &Ensemble {
-            members: vec![model],
-        },
-        &samples,
-        a.threshold,
-    )?;
+    let s = score(&model, &samples, a.threshold)?;
     println!(
         "{}",
         serde_json::to_string(&EvalReport {

@@ -8,7 +8,7 @@ use clap::{Args, ValueEnum};
 use serde::Serialize;
 use voxmap::{FeatureName, FeatureSet, LayerConfig, VoxMapConfig, VoxelLabel, VoxelMap};
 
-use crate::recording::{Recording, read_labels};
+use trav_pipeline::recording::{Recording, read_labels};
 
 /// `map`.
 #[derive(Args, Debug)]
@@ -53,7 +53,8 @@ pub struct BenchMapArgs {
     threads: usize,
 }
 
-fn map_config(
+/// The whole-recording map configuration of `map`, `predict` and `bench map`.
+pub fn map_config(
     max_range: f64,
     resolution: f64,
     layers: LayerConfig,

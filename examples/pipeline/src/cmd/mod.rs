@@ -3,5 +3,7 @@
 pub mod costmap;
 pub mod learn;
 pub mod map;
+pub mod predict;
 pub mod run;
 pub mod simulate;
+pub mod strategies;

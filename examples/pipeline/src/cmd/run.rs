@@ -8,64 +8,68 @@
 //! and saves it as the checkpoint. The graph is saved every cycle, so an interrupted run
 //! leaves the last complete graph and checkpoint on disk.
 
-use std::collections::HashMap;
 use std::ops::Range;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
-use costmap::{CellState, Costmap, TeVoxel};
-use forest_sim::VoxelSource;
+use costmap::{CellState, Costmap};
+use forest_sim::{VoxelSource, WorldFamily};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
 use ograph::VoxelFilter;
 use serde_json::json;
 use trav_net::{
-    ConfusionMatrix, CycleMode, CycleReport, Ensemble, InitSource, OnlineLearner, OnlineSample,
-    Sample, Strategy, TravModel, default_cpu_device,
+    ConfusionMatrix, CycleMode, Ensemble, InitSource, Sample, Strategy, TravModel,
+    default_cpu_device,
 };
+use trav_pipeline::data::{
+    CUBE_VOXELS, LabelledVoxel, feature_names, read_labelled_csv, score, tile_indexed,
+};
+use trav_pipeline::estimator::write_te_cloud;
+use trav_pipeline::frontend::{FrontEnd, Truth};
+use trav_pipeline::recording::{Recording, read_labels};
+use trav_pipeline::source::{ReplaySource, SimSource, Source};
+use trav_pipeline::{Estimator, OnlineSession};
 use voxmap::{FeatureSet, VoxelKey};
 
 use crate::config::{RunConfig, SceneArg};
-use crate::data::{
-    CUBE_VOXELS, LabelledVoxel, feature_names, from_graph_sample, predict_voxels,
-    read_labelled_csv, score, tile_indexed,
-};
-use crate::frontend::{FrontEnd, GraphCycle, LabelQuality, Prequential, Truth};
 use crate::nav::{NavReport, NavSetup, Navigation, navigate};
-use crate::ply::{PlyColumn, PlyType, write_ply};
-use crate::recording::{Recording, read_labels};
 use crate::report::{
-    CycleRow, Metrics, Report, SceneMetrics, SourceErrors, TestInfo, html, prob_color,
-    top_view_png, write_atomic,
+    CycleRow, Metrics, Report, SceneMetrics, SourceErrors, TestInfo, html, top_view_png,
+    write_atomic,
 };
-use crate::source::{ReplaySource, SimSource, Source};
 
 /// `run`.
-#[derive(Args, Debug)]
+#[derive(Args, Debug, Clone)]
 pub struct RunArgs {
     /// Training scene preset (simulator).
     #[arg(long, value_enum, default_value_t = SceneArg::Dense)]
     scene: SceneArg,
     /// Seed of the training scene and run.
     #[arg(long, default_value_t = 0)]
-    seed: u64,
+    pub(crate) seed: u64,
     /// Simulated minutes of operator-guided collection.
     #[arg(long, default_value_t = 8.0)]
     minutes: f64,
+    /// Simulator world family: default, varied or untuned (default: `[sim] world`).
+    #[arg(long, value_parser = parse_world)]
+    world: Option<WorldFamily>,
+    /// Seed of the world's draw (default: `[sim] world_seed`).
+    #[arg(long)]
+    world_seed: Option<u64>,
     /// Replay this recording (DESIGN.md §5) instead of running the simulator.
     #[arg(long)]
     recording: Option<PathBuf>,
     /// A pre-trained model to start from (strategies bm1-*).
     #[arg(long)]
-    base_model: Option<PathBuf>,
+    pub(crate) base_model: Option<PathBuf>,
     /// BM × CA strategy: bm0-ca0, bm0-ca1, bm1-ca0, bm1-ca1 (default bm1-ca1 with
     /// --base-model, else bm0-ca1).
     #[arg(long, value_parser = parse_strategy)]
-    strategy: Option<Strategy>,
+    pub(crate) strategy: Option<Strategy>,
     /// Held-out synthetic test scene preset (default: the training scene's).
     #[arg(long, value_enum, conflicts_with_all = ["test_recording", "test_csv"])]
     test_scene: Option<SceneArg>,
@@ -87,18 +91,31 @@ pub struct RunArgs {
     realtime: bool,
     /// No progress output.
     #[arg(long)]
-    quiet: bool,
+    pub(crate) quiet: bool,
     /// Resume an interrupted run: continue the graph `OUT/graph.og` and the checkpoint
     /// `OUT/model` (as the base model, default strategy bm1-ca1), skipping the data up to the
     /// graph's newest pose (the collision-map log and the local map start empty).
     #[arg(long)]
-    resume: bool,
+    pub(crate) resume: bool,
     /// Parameters (TOML, see `RunConfig`); missing keys keep the defaults.
     #[arg(long)]
     config: Option<PathBuf>,
     /// Output directory.
     #[arg(long, default_value = "out")]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
+}
+
+/// ` (world F seed S)` for a varied or untuned world, empty for today's worlds.
+fn world_label(world: WorldFamily, seed: u64) -> String {
+    match world {
+        WorldFamily::Default => String::new(),
+        w => format!(" (world {w} seed {seed})"),
+    }
+}
+
+/// A world family on the command line.
+pub fn parse_world(s: &str) -> std::result::Result<WorldFamily, String> {
+    s.parse::<WorldFamily>().map_err(|e| e.to_string())
 }
 
 fn parse_strategy(s: &str) -> std::result::Result<Strategy, String> {
@@ -179,7 +196,7 @@ fn build_test_set(
         }
         let gt = read_labels(&labels_path, res)?;
         let mut src = ReplaySource::new(rec);
-        let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+        let mut front = FrontEnd::new(&config.front_end().with_robot_boxes(src.robot_boxes()))?;
         let bar = spinner(a.quiet, "mapping the held-out set");
         front.run_to_end(&mut src)?;
         bar.finish_and_clear();
@@ -204,13 +221,17 @@ fn build_test_set(
                 .scene()
                 .ground_truth(res)
                 .context("test scene ground truth")?;
-            let mut front = FrontEnd::new(&config.front_end(), src.robot_boxes())?;
+            let mut front = FrontEnd::new(&config.front_end().with_robot_boxes(src.robot_boxes()))?;
             let bar = spinner(a.quiet, "mapping the held-out set");
             front.run_to_end(&mut src)?;
             bar.finish_and_clear();
             let name = format!(
-                "synthetic {} seed {seed}, {:.0} x {:.0} m, {} min",
+                "synthetic {} seed {seed}{}, {:.0} x {:.0} m, {} min",
                 sim_cfg.scene.preset.name(),
+                world_label(
+                    config.test.world.unwrap_or(config.sim.world),
+                    config.test.world_seed.unwrap_or(config.sim.world_seed)
+                ),
                 sim_cfg.scene.size[0],
                 sim_cfg.scene.size[1],
                 config.test.minutes
@@ -307,20 +328,6 @@ fn evaluate(
     })
 }
 
-/// A published model to score.
-struct EvalJob {
-    report: CycleReport,
-    model: Arc<Ensemble>,
-    t_s: f64,
-    nodes: usize,
-}
-
-/// What the main thread submitted to the learner.
-struct Submission {
-    t_s: f64,
-    nodes: usize,
-}
-
 fn metrics(s: &trav_net::Scores) -> Metrics {
     Metrics {
         mcc: s.mcc,
@@ -337,6 +344,12 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         bail!("--minutes {}: must be a positive number", a.minutes);
     }
     let mut config = RunConfig::load(a.config.as_deref())?;
+    if let Some(w) = a.world {
+        config.sim.world = w;
+    }
+    if let Some(s) = a.world_seed {
+        config.sim.world_seed = s;
+    }
     config.nav.validate().with_context(|| {
         a.config
             .as_ref()
@@ -381,10 +394,13 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     config.online.net = config.online_net().with_in_features(set.len());
     let device = default_cpu_device();
     let base = match (&base_model, strategy.init) {
-        (Some(dir), InitSource::Base) => Some(
-            TravModel::load_for_features(dir, &device, &names)
-                .with_context(|| format!("--base-model {}", dir.display()))?,
-        ),
+        // An ensemble's members all continue from its first (the learner starts its K members
+        // from one base model).
+        (Some(dir), InitSource::Base) => Ensemble::load_for_features(dir, &device, &names)
+            .with_context(|| format!("--base-model {}", dir.display()))?
+            .members
+            .into_iter()
+            .next(),
         _ => None,
     };
     std::fs::create_dir_all(&a.out)
@@ -431,9 +447,10 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         None => {
             let c = config.training_sim(a.scene, a.seed, a.minutes);
             format!(
-                "synthetic {} seed {}, {:.0} x {:.0} m, {} min operator-guided",
+                "synthetic {} seed {}{}, {:.0} x {:.0} m, {} min operator-guided",
                 c.scene.preset.name(),
                 a.seed,
+                world_label(config.sim.world, config.sim.world_seed),
                 c.scene.size[0],
                 c.scene.size[1],
                 a.minutes
@@ -456,32 +473,63 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     };
     let random_scores = score(&random, &test.samples, config.threshold)?;
 
-    // The learner and the evaluator.
-    let learner = OnlineLearner::spawn(config.online.clone(), names.clone(), base, &device)?;
+    // The session (front end and background learner) and the evaluator, which scores every
+    // published model on the held-out set.
+    let (t0, duration) = source.span();
+    let mut session_config = config.session(source.robot_boxes())?;
+    session_config.checkpoint_dir = Some(a.out.clone());
+    let mut session = OnlineSession::new(session_config, base)?;
+    if let Some(g) = resumed {
+        session.continue_graph(g)?;
+        session.set_stream_start(t0);
+        say(&format!(
+            "resuming: {} nodes, data after t = {:.1} s",
+            session.graph().nodes().len(),
+            session.graph().last_time().map_or(0.0, |t| t - t0)
+        ));
+    }
+    if let Some(t) = truth {
+        session.set_label_truth(t);
+    }
     let model_dir = a.out.join("model");
+    let graph_path = a.out.join("graph.og");
     let test_samples = Arc::new(test.samples);
     let test_scenes = Arc::new(test.scenes);
-    let (job_tx, job_rx) = mpsc::channel::<EvalJob>();
+    let events = session.subscribe();
     let evaluator = {
         let samples = test_samples.clone();
         let scenes = test_scenes.clone();
-        let model_dir = model_dir.clone();
         let threshold = config.threshold;
         std::thread::Builder::new().name("evaluator".into()).spawn(
             move || -> Result<(Vec<CycleRow>, f64)> {
                 let mut rows = Vec::new();
                 let mut eval_s = 0.0;
-                for job in job_rx {
+                for event in events {
+                    let c = &event.cycle;
+                    let Some(model) = &event.model else {
+                        if !quiet {
+                            eprintln!(
+                                "warning: training cycle {} failed: {}",
+                                c.report.cycle,
+                                c.report.error.as_deref().unwrap_or("no model")
+                            );
+                        }
+                        rows.push(CycleRow::new(
+                            &c.report,
+                            c.t_s,
+                            c.nodes,
+                            None,
+                            wall.elapsed().as_secs_f64(),
+                        ));
+                        continue;
+                    };
                     let t = Instant::now();
-                    let e = evaluate(&job.model, &samples, &scenes, threshold)?;
-                    if let Some(m) = job.model.members.first() {
-                        m.save(&model_dir)?;
-                    }
+                    let e = evaluate(model, &samples, &scenes, threshold)?;
                     eval_s += t.elapsed().as_secs_f64();
                     let mut row = CycleRow::new(
-                        &job.report,
-                        job.t_s,
-                        job.nodes,
+                        &c.report,
+                        c.t_s,
+                        c.nodes,
                         Some(&e.scores),
                         wall.elapsed().as_secs_f64(),
                     );
@@ -493,27 +541,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         )?
     };
 
-    // The online loop.
-    let (t0, duration) = source.span();
-    let mut front = FrontEnd::new(&config.front_end(), source.robot_boxes())?;
-    let mut skip_until = None;
-    if let Some(mut g) = resumed {
-        skip_until = g.last_time();
-        g.set_sample_filter(config.graph.sample_filter);
-        g.set_ntr_growth(
-            config.graph.ntr_growth_m,
-            config.graph.ntr_growth_max_permeability,
-        )
-        .context("graph.ntr_growth_m")?;
-        front.graph = g;
-        front.set_start(t0);
-        say(&format!(
-            "resuming: {} nodes, data after t = {:.1} s",
-            front.graph.nodes().len(),
-            skip_until.map_or(0.0, |t| t - t0)
-        ));
-    }
-    let graph_path = a.out.join("graph.og");
+    // The online loop: the data streams through the session; it never waits for training.
     let progress = if quiet {
         ProgressBar::hidden()
     } else {
@@ -523,186 +551,36 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] {pos}/{len} s data  {msg}")
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
-    let mut graph_cycles: Vec<GraphCycle> = Vec::new();
-    let mut submissions: Vec<Submission> = Vec::new();
-    let mut submitted_cycle: HashMap<u32, u64> = HashMap::new();
-    let mut consumed = 0usize;
-    let mut failed_rows: Vec<CycleRow> = Vec::new();
-    let mut samples_s = 0.0;
-    let mut save_s = 0.0;
-    // The training cycle whose model the learner published last (for online validation).
-    let published = std::cell::Cell::new(None::<usize>);
-    let mut on_reports = |reports: Vec<CycleReport>,
-                          consumed: &mut usize,
-                          submissions: &[Submission]|
-     -> Result<()> {
-        for r in reports {
-            *consumed += r.merged_submissions;
-            let last = submissions.get(consumed.saturating_sub(1));
-            let (t_s, nodes) = last.map_or((0.0, 0), |s| (s.t_s, s.nodes));
-            match (&r.error, learner.latest()) {
-                (None, Some(model)) => {
-                    published.set(Some(r.cycle));
-                    job_tx
-                        .send(EvalJob {
-                            report: r,
-                            model,
-                            t_s,
-                            nodes,
-                        })
-                        .map_err(|_| anyhow::anyhow!("the evaluator thread stopped"))?;
-                }
-                _ => {
-                    say(&format!(
-                        "warning: training cycle {} failed: {}",
-                        r.cycle,
-                        r.error.as_deref().unwrap_or("no model")
-                    ));
-                    failed_rows.push(CycleRow::new(
-                        &r,
-                        t_s,
-                        nodes,
-                        None,
-                        wall.elapsed().as_secs_f64(),
-                    ));
-                }
-            }
-        }
-        Ok(())
-    };
-    let mut submit = |front: &mut FrontEnd,
-                      mut gc: GraphCycle,
-                      submissions: &mut Vec<Submission>,
-                      samples_s: &mut f64,
-                      save_s: &mut f64|
-     -> Result<usize> {
-        let t = Instant::now();
-        let training = front.graph.samples(&set);
-        let n = training.samples.len();
-        let mut new_nodes = Vec::new();
-        let batch: Vec<OnlineSample> = training
-            .samples
-            .into_iter()
-            .map(|s| {
-                let changed = submitted_cycle.get(&s.node_id) != Some(&s.updated_cycle);
-                let new = !submitted_cycle.contains_key(&s.node_id);
-                submitted_cycle.insert(s.node_id, s.updated_cycle);
-                let id = u64::from(s.node_id);
-                let sample = from_graph_sample(s, set.len());
-                if new {
-                    new_nodes.push(sample.clone());
-                }
-                OnlineSample {
-                    id,
-                    sample,
-                    changed,
-                }
-            })
-            .collect();
-        // Test, then train: the newest model on the new nodes' self-supervised labels.
-        if let (Some(model), Some(model_cycle)) = (learner.latest(), published.get())
-            && !new_nodes.is_empty()
-        {
-            let s = score(&model, &new_nodes, config.threshold)?;
-            gc.prequential = Some(Prequential {
-                model_cycle,
-                cubes: new_nodes.len(),
-                n: s.n,
-                mcc: s.mcc,
-                f1: s.f1,
-            });
-        }
-        if !batch.is_empty() {
-            learner.submit(batch)?;
-            submissions.push(Submission {
-                t_s: gc.t_s,
-                nodes: gc.nodes,
-            });
-        }
-        *samples_s += t.elapsed().as_secs_f64();
-        gc.label_quality = truth.as_ref().map(|t| LabelQuality::of(&front.graph, t));
-        let t = Instant::now();
-        front
-            .graph
-            .save(&graph_path)
-            .with_context(|| format!("{}", graph_path.display()))?;
-        *save_s += t.elapsed().as_secs_f64();
-        graph_cycles.push(gc);
-        Ok(n)
-    };
     say(&format!(
         "learning online from {source_name} (strategy {strategy}, δt = {} s)",
-        front.cycle_period()
+        config.graph.cycle_period_s
     ));
     let loop_start = Instant::now();
-    loop {
-        let t = Instant::now();
-        let Some(event) = source.next_event()? else {
-            break;
-        };
-        front.times.input_s += t.elapsed().as_secs_f64();
-        if skip_until.is_some_and(|t| event.time() <= t) {
-            continue;
-        }
-        let data_t = event.time() - t0;
+    let mut shown_cycles = 0;
+    session.run_source(&mut *source, |s, data_t| {
         if a.realtime {
             let ahead = data_t - loop_start.elapsed().as_secs_f64();
             if ahead > 0.0 {
                 std::thread::sleep(Duration::from_secs_f64(ahead));
             }
         }
-        if let Some(gc) = front.handle(event)? {
-            let msg = format!("cycle {} at {:.0} s: {} nodes", gc.cycle, gc.t_s, gc.nodes);
-            let n = submit(
-                &mut front,
-                gc,
-                &mut submissions,
-                &mut samples_s,
-                &mut save_s,
-            )?;
-            progress.set_message(format!("{msg}, {n} cubes"));
+        if let Some(gc) = s.graph_cycles().last()
+            && s.graph_cycles().len() != shown_cycles
+        {
+            shown_cycles = s.graph_cycles().len();
+            progress.set_message(format!(
+                "cycle {} at {:.0} s: {} nodes, {} voxels",
+                gc.cycle, gc.t_s, gc.nodes, gc.voxels
+            ));
         }
-        on_reports(learner.poll(), &mut consumed, &submissions)?;
         progress.set_position(data_t.max(0.0).round() as u64);
-    }
-    if let Some(gc) = front.finish()? {
-        submit(
-            &mut front,
-            gc,
-            &mut submissions,
-            &mut samples_s,
-            &mut save_s,
-        )?;
-    }
+    })?;
     progress.finish_and_clear();
     let data_s = wall.elapsed().as_secs_f64();
 
-    // Let the learner take in the last submissions (it runs once it holds enough samples).
-    let distinct = submitted_cycle.len();
-    if distinct >= config.online.min_samples.max(1) && consumed < submissions.len() {
-        let bar = spinner(quiet, "waiting for the last training cycle");
-        let limit = Instant::now()
-            + Duration::from_secs_f64(
-                3.0 * config.online.cycle_period_s * config.online.ensemble_size as f64 + 120.0,
-            );
-        while consumed < submissions.len() && Instant::now() < limit {
-            std::thread::sleep(Duration::from_millis(20));
-            on_reports(learner.poll(), &mut consumed, &submissions)?;
-        }
-        bar.finish_and_clear();
-    }
-    let latest = learner.latest();
-    learner.shutdown()?;
-    drop(job_tx);
-    let (mut rows, eval_s) = evaluator
-        .join()
-        .map_err(|_| anyhow::anyhow!("the evaluator thread panicked"))??;
-    rows.extend(failed_rows);
-    rows.sort_by_key(|r| r.cycle);
-
     // The final model: the newest published one (or the untrained one when no cycle ran).
     let t_out = Instant::now();
-    let final_model = match latest {
+    let final_model = match session.latest_model() {
         Some(m) => m,
         None => {
             say("warning: no training cycle ran (too few training cubes); the model is untrained");
@@ -710,20 +588,19 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         }
     };
     let final_eval = evaluate(&final_model, &test_samples, &test_scenes, config.threshold)?;
-    if let Some(m) = final_model.members.first() {
-        m.save(&model_dir)?;
-    }
-    let pose = front.pose.context("the input has no pose sample")?;
+    final_model.save(&model_dir)?;
+    let pose = session.pose().context("the input has no pose sample")?;
     let robot = Point3::from(pose.translation.vector);
-    let te = te_map(
-        &front,
-        &final_model,
-        &set,
-        &robot,
-        config.te_cloud_half_extent_m,
-    )?;
-    write_te_cloud(&a.out.join("te_cloud.ply"), &te, res)?;
-    let te_voxels: Vec<TeVoxel> = te.iter().map(|(k, p)| TeVoxel::new(*k, *p)).collect();
+    let estimator = Estimator::new(final_model.clone(), set.clone())?;
+    let te_voxels =
+        estimator.te_around(session.local_map(), &robot, config.te_cloud_half_extent_m)?;
+    let summary = session.shutdown()?;
+    let (mut rows, eval_s) = evaluator
+        .join()
+        .map_err(|_| anyhow::anyhow!("the evaluator thread panicked"))??;
+    rows.sort_by_key(|r| r.cycle);
+    let te: Vec<(VoxelKey, f32)> = te_voxels.iter().map(|v| (v.key, v.prob)).collect();
+    write_te_cloud(&a.out.join("te_cloud.ply"), &te_voxels, res)?;
     let costmap = Costmap::build(&te_voxels, &robot, &config.costmap)
         .context("costmap around the final robot pose")?;
     let files = costmap.write_all(&a.out)?;
@@ -732,10 +609,12 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let top = top_view_png(&te, VoxelKey::from_point(&robot, res), 2)?;
     let outputs_s = t_out.elapsed().as_secs_f64();
     let t_nav = Instant::now();
-    let navigation = navigation(a, &config, &final_model, &set, &say);
+    let navigation = navigation(a, &config, &estimator, &say);
     let navigation_s = t_nav.elapsed().as_secs_f64();
 
-    let times = &front.times;
+    let stats = &summary.stats;
+    let times = &stats.stages;
+    let graph_cycles = summary.graph_cycles;
     let wall_s = wall.elapsed().as_secs_f64();
     let timing = json!({
         "wall_s": wall_s,
@@ -752,8 +631,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         "colmap_s": times.colmap_s,
         "snapshot_s": times.snapshot_s,
         "graph_s": times.graph_s,
-        "samples_s": samples_s,
-        "graph_save_s": save_s,
+        "samples_s": stats.samples_s,
+        "graph_save_s": stats.graph_save_s,
+        "model_save_s": stats.model_save_s,
         "train_s": rows.iter().map(|r| r.train_s).sum::<f64>(),
         "train_budget_s": config.online.cycle_period_s,
         "max_cycle_train_s": rows.iter().map(|r| r.train_s).fold(0.0, f64::max),
@@ -807,8 +687,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
 fn navigation(
     a: &RunArgs,
     config: &RunConfig,
-    model: &Ensemble,
-    set: &FeatureSet,
+    estimator: &Estimator,
     say: &dyn Fn(&str),
 ) -> Option<Navigation> {
     let nav = &config.nav;
@@ -834,7 +713,7 @@ fn navigation(
         };
         navigate(
             &setup,
-            Some((model, set)),
+            Some(estimator),
             nav,
             nav.seed.wrapping_add(a.seed),
             say,
@@ -847,67 +726,6 @@ fn navigation(
             Navigation::Skipped {
                 skipped: format!("{e:#}"),
             }
-        }
-    })
-}
-
-/// p(TR) of the local map's voxels with returns around the robot (half extent `h` metres).
-fn te_map(
-    front: &FrontEnd,
-    model: &Ensemble,
-    set: &FeatureSet,
-    robot: &Point3<f64>,
-    h: f64,
-) -> Result<Vec<(VoxelKey, f32)>> {
-    let min = robot - nalgebra::Vector3::new(h, h, h);
-    let max = robot + nalgebra::Vector3::new(h, h, h);
-    let mut voxels = front.map.voxels_in_aabb(&min, &max);
-    voxels.retain(|(_, v)| VoxelFilter::WithReturns.keeps(v));
-    let p = predict_voxels(model, &voxels, set, 2 * CUBE_VOXELS)?;
-    Ok(voxels.into_iter().map(|(k, _)| k).zip(p).collect())
-}
-
-/// `te_cloud.ply`: voxel centres, p(TR) and its colour.
-fn write_te_cloud(path: &Path, te: &[(VoxelKey, f32)], res: f64) -> Result<()> {
-    let cols = [
-        PlyColumn {
-            name: "x",
-            ty: PlyType::F32,
-        },
-        PlyColumn {
-            name: "y",
-            ty: PlyType::F32,
-        },
-        PlyColumn {
-            name: "z",
-            ty: PlyType::F32,
-        },
-        PlyColumn {
-            name: "prob",
-            ty: PlyType::F32,
-        },
-        PlyColumn {
-            name: "red",
-            ty: PlyType::U8,
-        },
-        PlyColumn {
-            name: "green",
-            ty: PlyType::U8,
-        },
-        PlyColumn {
-            name: "blue",
-            ty: PlyType::U8,
-        },
-    ];
-    write_ply(path, &cols, te.len(), |r, j| {
-        let (k, p) = te[r];
-        let c = k.center(res);
-        match j {
-            0 => c.x,
-            1 => c.y,
-            2 => c.z,
-            3 => f64::from(p),
-            _ => f64::from(prob_color(p)[j - 4]),
         }
     })
 }

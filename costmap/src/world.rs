@@ -1,0 +1,342 @@
+//! A world-fixed navigation grid: robot-centric costmaps accumulated over the operating area,
+//! with contact memory, and planning on it.
+
+use nalgebra::Point3;
+use serde::{Deserialize, Serialize};
+
+use crate::config::MAX_CELLS;
+use crate::costmap::{CellState, Costmap, NAV2_INSCRIBED};
+use crate::error::{CostmapError, Result};
+use crate::planner::{PlannerConfig, plan_on_grid, reachable_cells};
+
+/// How [`NavGrid::plan`] treats unknown and blocked cells.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GridPlanConfig {
+    /// Cost of a cell no costmap has covered (`inf` makes unseen space impassable; a finite
+    /// value plans optimistically into it).
+    pub unknown_cost: f32,
+    /// Inscribed-lethal and collision cells within this distance of the robot cost the
+    /// highest finite cost instead of being impassable, so that a robot close to an obstacle
+    /// can leave, metres.
+    pub escape_radius_m: f64,
+}
+
+impl Default for GridPlanConfig {
+    fn default() -> Self {
+        Self {
+            unknown_cost: 5.0,
+            escape_radius_m: 0.6,
+        }
+    }
+}
+
+/// A world-fixed 2D grid over an operating area holding the newest cost of every cell any
+/// costmap has covered (NaN = never seen), the inscribed flags, and the cells near collision
+/// points. It outlives the robot-centric local map, so a planner remembers what the robot saw
+/// behind it.
+///
+/// # Frames
+/// World frame, metres; cell `(col, row)` spans `origin + [col, col + 1) · resolution` in x
+/// (rows in y).
+///
+/// # Examples
+/// ```
+/// use costmap::{GridPlanConfig, NavGrid, na::Point3};
+/// let mut grid = NavGrid::new([0.0, 0.0, 4.0, 4.0], 0.1, 11.0).unwrap();
+/// // A collision point at (2, 2): the cells within 0.5 m are impassable.
+/// grid.add_bump([2.0, 2.0], 0.5);
+/// let config = GridPlanConfig { unknown_cost: 1.0, ..GridPlanConfig::default() };
+/// let path = grid.plan(&Point3::new(0.5, 2.0, 0.0), [3.5, 2.0], &config).unwrap().unwrap();
+/// assert!(path.iter().all(|p| (p.x - 2.0).hypot(p.y - 2.0) > 0.5));
+/// ```
+#[derive(Clone, Debug)]
+pub struct NavGrid {
+    /// World x, y of cell (0, 0)'s minimum corner, metres.
+    origin: [f64; 2],
+    resolution: f64,
+    cols: usize,
+    rows: usize,
+    cost: Vec<f32>,
+    inscribed: Vec<bool>,
+    bumped: Vec<bool>,
+    /// The highest finite cell cost (given to cells the robot must be able to leave).
+    max_cost: f32,
+}
+
+impl NavGrid {
+    /// An all-unknown grid over `area` (`[x_min, y_min, x_max, y_max]`, world frame, metres),
+    /// snapped outwards to the `resolution` grid; `max_cost` is the highest finite cell cost
+    /// ([`crate::CostmapConfig::max_cost`] of the costmaps it takes in).
+    ///
+    /// # Errors
+    /// [`CostmapError::InvalidConfig`] for a non-finite or empty area, a non-positive
+    /// resolution or more than [`MAX_CELLS`] cells.
+    pub fn new(area: [f64; 4], resolution: f64, max_cost: f32) -> Result<Self> {
+        let [x0, y0, x1, y1] = area;
+        let valid = resolution.is_finite()
+            && resolution > 0.0
+            && area.iter().all(|v| v.is_finite())
+            && x1 > x0
+            && y1 > y0;
+        if !valid {
+            return Err(CostmapError::InvalidConfig {
+                field: "nav_grid.area",
+                reason: format!("bad area {area:?} or resolution {resolution}"),
+            });
+        }
+        let origin = [
+            (x0 / resolution).floor() * resolution,
+            (y0 / resolution).floor() * resolution,
+        ];
+        let cols = ((x1 - origin[0]) / resolution).ceil() as usize;
+        let rows = ((y1 - origin[1]) / resolution).ceil() as usize;
+        let n = cols
+            .checked_mul(rows)
+            .filter(|&n| n <= MAX_CELLS)
+            .ok_or_else(|| CostmapError::InvalidConfig {
+                field: "nav_grid.area",
+                reason: format!("{cols} x {rows} cells exceeds {MAX_CELLS} cells"),
+            })?;
+        Ok(Self {
+            origin,
+            resolution,
+            cols,
+            rows,
+            cost: vec![f32::NAN; n],
+            inscribed: vec![false; n],
+            bumped: vec![false; n],
+            max_cost,
+        })
+    }
+
+    /// Columns and rows.
+    pub fn shape(&self) -> (usize, usize) {
+        (self.cols, self.rows)
+    }
+
+    /// Cell size, metres.
+    pub fn resolution(&self) -> f64 {
+        self.resolution
+    }
+
+    /// `(col, row)` of the cell holding world `(x, y)`, if inside.
+    pub fn cell_at(&self, x: f64, y: f64) -> Option<(usize, usize)> {
+        let c = ((x - self.origin[0]) / self.resolution).floor();
+        let r = ((y - self.origin[1]) / self.resolution).floor();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows)
+            .then_some((c as usize, r as usize))
+    }
+
+    /// World x, y of a cell's centre, metres.
+    pub fn cell_center(&self, col: usize, row: usize) -> [f64; 2] {
+        [
+            self.origin[0] + (col as f64 + 0.5) * self.resolution,
+            self.origin[1] + (row as f64 + 0.5) * self.resolution,
+        ]
+    }
+
+    /// The cost of the cell holding world `(x, y)` (NaN unknown), if inside.
+    pub fn cost_at(&self, x: f64, y: f64) -> Option<f32> {
+        self.cell_at(x, y)
+            .map(|(c, r)| self.cost[r * self.cols + c])
+    }
+
+    /// Whether the cell holding world `(x, y)` is near a collision point.
+    pub fn bumped_at(&self, x: f64, y: f64) -> bool {
+        self.cell_at(x, y)
+            .is_some_and(|(c, r)| self.bumped[r * self.cols + c])
+    }
+
+    /// Copies every known cell of `local` (observed or virtual) into the grid: the newest
+    /// costmap wins.
+    pub fn update(&mut self, local: &Costmap) {
+        let nav2 = local.nav2_costs();
+        for (i, (&cost, state)) in local.costs().iter().zip(local.states()).enumerate() {
+            if *state == CellState::Unknown {
+                continue;
+            }
+            let p = local.cell_center(i % local.cols(), i / local.cols());
+            if let Some((c, r)) = self.cell_at(p.x, p.y) {
+                let j = r * self.cols + c;
+                self.cost[j] = cost;
+                self.inscribed[j] = nav2[i] == NAV2_INSCRIBED;
+            }
+        }
+    }
+
+    /// Makes the cells whose centre lies within `radius` of world `p` impassable (a collision
+    /// point: the robot was stopped there).
+    pub fn add_bump(&mut self, p: [f64; 2], radius: f64) {
+        if !(p.iter().all(|v| v.is_finite()) && radius.is_finite() && radius >= 0.0) {
+            return;
+        }
+        let r = self.resolution;
+        let span = |v: f64, o: f64, n: usize| {
+            let lo = ((v - radius - o) / r).floor().max(0.0) as usize;
+            let hi = (((v + radius - o) / r).ceil().max(0.0) as usize).min(n);
+            lo..hi
+        };
+        for row in span(p[1], self.origin[1], self.rows) {
+            for col in span(p[0], self.origin[0], self.cols) {
+                let q = self.cell_center(col, row);
+                if (q[0] - p[0]).hypot(q[1] - p[1]) <= radius {
+                    self.bumped[row * self.cols + col] = true;
+                }
+            }
+        }
+    }
+
+    /// The path (world frame, cell centres at the robot's z, the robot's cell left out) from
+    /// `robot` to `goal`, or, when the goal cannot be reached, to the reachable cell nearest
+    /// it; `None` when that is the robot's own cell or the robot is outside the grid. Unknown
+    /// cells cost `config.unknown_cost`; inscribed-lethal and collision cells within
+    /// `config.escape_radius_m` of the robot cost the highest finite cost, farther ones are
+    /// impassable. Reachability and the path use the same moves ([`reachable_cells`],
+    /// [`plan_on_grid`] without corner cutting).
+    ///
+    /// # Errors
+    /// [`CostmapError::InvalidConfig`] for a negative or NaN `unknown_cost`.
+    pub fn plan(
+        &self,
+        robot: &Point3<f64>,
+        goal: [f64; 2],
+        config: &GridPlanConfig,
+    ) -> Result<Option<Vec<Point3<f64>>>> {
+        if config.unknown_cost.is_nan() || config.unknown_cost < 0.0 {
+            return Err(CostmapError::InvalidConfig {
+                field: "unknown_cost",
+                reason: format!("must be ≥ 0 (inf: impassable), got {}", config.unknown_cost),
+            });
+        }
+        let Some(start) = self.cell_at(robot.x, robot.y) else {
+            return Ok(None);
+        };
+        let near_robot = |i: usize| {
+            let p = self.cell_center(i % self.cols, i / self.cols);
+            (p[0] - robot.x).hypot(p[1] - robot.y) <= config.escape_radius_m
+        };
+        let grid: Vec<f32> = (0..self.cost.len())
+            .map(|i| {
+                let c = self.cost[i];
+                let blocked = self.bumped[i] || (c.is_infinite() && self.inscribed[i]);
+                if blocked && near_robot(i) {
+                    self.max_cost.max(if c.is_finite() { c } else { 0.0 })
+                } else if self.bumped[i] {
+                    f32::INFINITY
+                } else if c.is_nan() {
+                    config.unknown_cost
+                } else {
+                    c
+                }
+            })
+            .collect();
+        let planner = PlannerConfig {
+            unknown_cost: None,
+            allow_corner_cutting: false,
+        };
+        let seen = reachable_cells(&grid, self.cols, self.rows, start, &planner)?;
+        let target = match self.cell_at(goal[0], goal[1]) {
+            Some((c, r)) if seen[r * self.cols + c] => (c, r),
+            _ => {
+                let mut best: Option<(f64, usize)> = None;
+                for (i, _) in seen.iter().enumerate().filter(|(_, s)| **s) {
+                    let p = self.cell_center(i % self.cols, i / self.cols);
+                    let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
+                    if best.is_none_or(|(bd, _)| d < bd) {
+                        best = Some((d, i));
+                    }
+                }
+                let Some((_, i)) = best else {
+                    return Ok(None);
+                };
+                (i % self.cols, i / self.cols)
+            }
+        };
+        if target == start {
+            return Ok(None);
+        }
+        let path = plan_on_grid(
+            &grid,
+            self.cols,
+            self.rows,
+            self.resolution,
+            start,
+            target,
+            &planner,
+        )?;
+        Ok(path.map(|p| {
+            p.cells
+                .iter()
+                .skip(1)
+                .map(|&(c, r)| {
+                    let [x, y] = self.cell_center(c, r);
+                    Point3::new(x, y, robot.z)
+                })
+                .collect()
+        }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn nav_grid_plans_around_lethal_cells_to_the_nearest_reachable_cell() {
+        let mut grid = NavGrid::new([0.0, 0.0, 2.0, 2.0], 0.1, 11.0).unwrap();
+        assert_eq!((grid.cols, grid.rows), (20, 20));
+        grid.cost.iter_mut().for_each(|c| *c = 1.0);
+        // A lethal ring (0.25 m <= d <= 0.4 m) around the goal: it cannot be reached.
+        let goal = [1.45, 1.45];
+        for r in 0..20 {
+            for c in 0..20 {
+                let p = grid.cell_center(c, r);
+                let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
+                if (0.25..=0.4).contains(&d) {
+                    grid.cost[r * 20 + c] = f32::INFINITY;
+                }
+            }
+        }
+        grid.add_bump([0.85, 0.55], 0.2);
+        let config = GridPlanConfig::default();
+        let robot = Point3::new(0.25, 0.25, 0.3);
+        let path = grid.plan(&robot, goal, &config).unwrap().unwrap();
+        // Brute force: the passable cells outside the ring and the bump, nearest the goal.
+        let mut best = f64::INFINITY;
+        for r in 0..20 {
+            for c in 0..20 {
+                let p = grid.cell_center(c, r);
+                let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
+                if d > 0.4 && !grid.bumped[r * 20 + c] {
+                    best = best.min(d);
+                }
+            }
+        }
+        let end = path.last().unwrap();
+        assert!(((end.x - goal[0]).hypot(end.y - goal[1]) - best).abs() < 1e-9);
+        for p in &path {
+            assert!(grid.cost_at(p.x, p.y).unwrap().is_finite());
+            assert!((p.x - 0.85).hypot(p.y - 0.55) > 0.2 - 1e-9, "{p:?}");
+        }
+        // Consecutive cells are neighbours.
+        for w in path.windows(2) {
+            assert!((w[0].x - w[1].x).abs() < 0.11 && (w[0].y - w[1].y).abs() < 0.11);
+        }
+        // Unknown cells are impassable without an unknown cost: walled in, no path.
+        grid.cost.iter_mut().for_each(|c| *c = f32::NAN);
+        let closed = GridPlanConfig {
+            unknown_cost: f32::INFINITY,
+            ..GridPlanConfig::default()
+        };
+        assert!(grid.plan(&robot, goal, &closed).unwrap().is_none());
+        assert!(grid.plan(&robot, goal, &config).unwrap().is_some());
+        assert!(NavGrid::new([0.0, 0.0, -1.0, 2.0], 0.1, 11.0).is_err());
+        let nan = GridPlanConfig {
+            unknown_cost: f32::NAN,
+            ..GridPlanConfig::default()
+        };
+        assert!(grid.plan(&robot, goal, &nan).is_err());
+    }
+}

@@ -1,0 +1,224 @@
+//! `OnlineSession` driven from the simulator's streaming API, as a robot stack would drive it:
+//! its own conversion of sweeps and poses, flags as separate messages, callbacks out of order.
+#![allow(clippy::unwrap_used)]
+
+use forest_sim::{CollisionState, ScenePreset, SimConfig, Simulator};
+use trav_pipeline::{LidarReturn, LidarSweep, OnlineSession, SessionConfig};
+use voxmap::na::Point3;
+
+/// A small scene, a sparse lidar, 10 s graph cycles, 16-voxel cubes, a 4 s training budget and
+/// a 2-level UNet of width 4 (as the CLI tests' tiny config).
+fn tiny_sim(seed: u64, minutes: f64) -> SimConfig {
+    let mut c = SimConfig::new(ScenePreset::Dense, seed, minutes);
+    c.scene.size = [12.0, 12.0];
+    c.lidar.columns = 240;
+    c
+}
+
+fn tiny_session(sim: &SimConfig) -> SessionConfig {
+    let mut c = SessionConfig::default();
+    c.colmap.robot_box = sim.robot.robot_box;
+    c.colmap.collision_box = sim.robot.collision_box;
+    c.graph.cycle_period_s = 10.0;
+    c.graph.cube_voxels = 16;
+    c.graph.min_cube_voxels = 20;
+    c.graph.min_cubes_per_cycle = 2;
+    c.online.cycle_period_s = 4.0;
+    c.online.min_samples = 2;
+    c.online.net = c
+        .online
+        .net
+        .clone()
+        .with_base_width(4)
+        .with_levels(2)
+        .with_convs_per_level(1);
+    c
+}
+
+/// One driver message.
+enum Msg {
+    Sweep(LidarSweep),
+    Pose(f64, voxmap::na::Isometry3<f64>),
+    Flag(f64, bool),
+}
+
+/// The simulator's stream as driver messages: per step the sweep, then the flag whenever it
+/// changes (and once at the start), then the pose at the step's end.
+fn messages(config: SimConfig) -> Vec<Msg> {
+    let steps = (config.duration_s / config.lidar.sweep_period()).round() as usize;
+    let mut sim = Simulator::new(config).unwrap();
+    let first = sim.pose().clone();
+    let mut out = vec![
+        Msg::Pose(first.time, first.estimated),
+        Msg::Flag(first.time, false),
+    ];
+    let mut flag = false;
+    for _ in 0..steps {
+        let step = sim.step();
+        let points = step
+            .sweep
+            .points
+            .iter()
+            .map(|p| LidarReturn {
+                time: p.time,
+                origin: p.origin,
+                position: p.position,
+                intensity: p.intensity,
+                return_number: p.return_number,
+            })
+            .collect();
+        out.push(Msg::Sweep(LidarSweep { points }));
+        let collided = step.pose.collision == CollisionState::Collision;
+        if collided != flag {
+            flag = collided;
+            out.push(Msg::Flag(step.pose.time, flag));
+        }
+        out.push(Msg::Pose(step.pose.time, step.pose.estimated));
+    }
+    out
+}
+
+fn push(session: &mut OnlineSession, m: &Msg) {
+    match m {
+        Msg::Sweep(s) => session.push_sweep(s).unwrap(),
+        Msg::Pose(t, p) => session.push_pose(*t, *p).unwrap(),
+        Msg::Flag(t, f) => session.push_collision(*t, *f).unwrap(),
+    }
+}
+
+#[test]
+fn a_session_driven_out_of_order_builds_the_same_graph_learns_and_answers_queries() {
+    let sim = tiny_sim(3, 0.4);
+    let msgs = messages(sim.clone());
+
+    // In time order, no reorder window: the reference front end.
+    let mut reference_config = tiny_session(&sim);
+    reference_config.reorder_window_s = 0.0;
+    reference_config.online.min_samples = usize::MAX; // mapping only
+    let mut reference = OnlineSession::new(reference_config, None).unwrap();
+    for m in &msgs {
+        push(&mut reference, m);
+    }
+    reference.finish().unwrap();
+
+    // As a driver's callbacks deliver them: each pose and flag before the sweep that precedes
+    // it, in a 0.25 s reorder window.
+    let dir = tempfile::tempdir().unwrap();
+    let mut config = tiny_session(&sim);
+    config.checkpoint_dir = Some(dir.path().to_path_buf());
+    let mut session = OnlineSession::new(config.clone(), None).unwrap();
+    let events = session.subscribe();
+    let mut i = 0;
+    while i < msgs.len() {
+        if matches!(msgs[i], Msg::Sweep(_)) && i + 1 < msgs.len() {
+            let mut j = i + 1;
+            while j < msgs.len() && !matches!(msgs[j], Msg::Sweep(_)) {
+                push(&mut session, &msgs[j]);
+                j += 1;
+            }
+            push(&mut session, &msgs[i]);
+            i = j;
+        } else {
+            push(&mut session, &msgs[i]);
+            i += 1;
+        }
+    }
+    // A message older than the window is dropped and counted, never integrated.
+    session.push_collision(0.0, true).unwrap();
+    assert_eq!(session.stats().late, 1);
+    session.finish().unwrap();
+    assert!(session.push_pose(1e9, Default::default()).is_err());
+
+    // The same graph as the in-order stream: the reorder window only delays.
+    let (a, b) = (reference.graph(), session.graph());
+    assert_eq!(a.nodes().len(), b.nodes().len());
+    assert!(!a.nodes().is_empty());
+    assert_eq!(a.voxels().len(), b.voxels().len());
+    assert_eq!(reference.graph_cycles().len(), session.graph_cycles().len());
+    assert_eq!(
+        session.graph_cycles().len(),
+        3,
+        "24 s of data in 10 s cycles"
+    );
+
+    // It learned: cycles ran and published, subscribers got each one with its model.
+    let cycles = session.training_cycles().to_vec();
+    assert!(!cycles.is_empty());
+    assert!(cycles.iter().any(|c| c.published));
+    let received: Vec<_> = events.try_iter().collect();
+    assert_eq!(received.len(), cycles.len());
+    assert!(
+        received
+            .iter()
+            .all(|e| e.model.is_some() == e.cycle.published)
+    );
+    assert_eq!(session.pending_submissions(), 0);
+
+    // Queries around the final pose.
+    let pose = session.pose().unwrap();
+    let robot = Point3::from(pose.translation.vector);
+    let te = session.traversability_around(&robot, 3.0).unwrap().unwrap();
+    assert!(!te.is_empty());
+    assert!(te.iter().all(|v| (0.0..=1.0).contains(&v.prob)));
+    let h = 3.0 + 0.1;
+    assert!(te.iter().all(|v| {
+        let c = v.key.center(0.1);
+        (c - robot).abs().max() <= h
+    }));
+    let costmap = session.costmap_around(&robot).unwrap().unwrap();
+    assert!(costmap.cols() > 0 && costmap.rows() > 0);
+
+    // The checkpoint: the graph of the last cycle and the newest model, and a resumed session
+    // continues that graph and skips what it holds.
+    let nodes = session.graph().nodes().len();
+    let summary = session.shutdown().unwrap();
+    assert_eq!(summary.graph.nodes().len(), nodes);
+    assert!(dir.path().join("graph.og").exists());
+    assert!(dir.path().join("model").is_dir());
+    let mut resumed = OnlineSession::resume(config, dir.path()).unwrap();
+    assert_eq!(resumed.graph().nodes().len(), nodes);
+    for m in &msgs {
+        push(&mut resumed, m);
+    }
+    resumed.finish().unwrap();
+    let stats = resumed.stats();
+    assert!(stats.skipped > 0);
+    assert_eq!(
+        resumed.graph().nodes().len(),
+        nodes,
+        "nothing new after the graph's end"
+    );
+    resumed.shutdown().unwrap();
+}
+
+#[test]
+fn bad_inputs_are_errors_that_name_the_problem() {
+    let sim = tiny_sim(0, 0.1);
+    let mut session = OnlineSession::new(tiny_session(&sim), None).unwrap();
+    let e = session.push_pose(f64::NAN, Default::default()).unwrap_err();
+    assert!(e.to_string().contains("not finite"), "{e}");
+    let mut pose = voxmap::na::Isometry3::identity();
+    pose.translation.x = f64::INFINITY;
+    let e = session.push_pose(0.0, pose).unwrap_err();
+    assert!(e.to_string().contains("non-finite"), "{e}");
+    let bad = LidarSweep {
+        points: vec![LidarReturn::new(
+            0.1,
+            Point3::origin(),
+            Point3::new(f64::NAN, 0.0, 0.0),
+            1.0,
+        )],
+    };
+    let e = session.push_sweep(&bad).unwrap_err();
+    assert!(e.to_string().contains("sweep point 0"), "{e}");
+    // Nothing was stored by the refused inputs.
+    assert_eq!(session.stats().events, 0);
+    let mut config = tiny_session(&sim);
+    config.reorder_window_s = -1.0;
+    let e = OnlineSession::new(config, None).err().unwrap();
+    assert!(e.to_string().contains("reorder_window_s"), "{e}");
+    let mut config = tiny_session(&sim);
+    config.online.strategy = trav_net::Strategy::default();
+    let e = OnlineSession::new(config, None).err().unwrap();
+    assert!(e.to_string().contains("base model"), "{e}");
+}
