@@ -397,7 +397,14 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         // An ensemble's members all continue from its first (the learner starts its K members
         // from one base model).
         (Some(dir), InitSource::Base) => Ensemble::load_for_features(dir, &device, &names)
-            .with_context(|| format!("--base-model {}", dir.display()))?
+            .with_context(|| {
+                format!(
+                    "--base-model {} (run reads the features named by `features` in --config, \
+                     now `{}`: set it to the model's feature set)",
+                    dir.display(),
+                    config.features
+                )
+            })?
             .members
             .into_iter()
             .next(),
