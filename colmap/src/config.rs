@@ -26,13 +26,13 @@ pub struct RobotBox {
 }
 
 impl RobotBox {
-    /// The paper's robot body (DESIGN.md §4): `[-0.8, -0.35, -0.5]..[0.2, 0.35, 0.8]`, a
+    /// The paper's robot body: `[-0.8, -0.35, -0.5]..[0.2, 0.35, 0.8]`, a
     /// 1.0 × 0.7 m footprint whose bottom (the ground contact) is 0.5 m below `base_link`. The
     /// box a free state marks traversable; the one definition of the default robot that
     /// [`ColMapConfig::default`], the simulator and the recording format use.
     pub const PAPER_ROBOT: Self = Self::new([-0.8, -0.35, -0.5], [0.2, 0.35, 0.8]);
 
-    /// The paper's collision box (DESIGN.md §4): `[0.1, -0.35, -0.5]..[0.4, 0.35, 0.8]`, from
+    /// The paper's collision box: `[0.1, -0.35, -0.5]..[0.4, 0.35, 0.8]`, from
     /// 0.1 m inside the front of [`PAPER_ROBOT`](Self::PAPER_ROBOT) to 0.2 m ahead of it: the
     /// box a collision state marks non-traversable.
     pub const PAPER_COLLISION: Self = Self::new([0.1, -0.35, -0.5], [0.4, 0.35, 0.8]);
@@ -76,7 +76,7 @@ impl RobotBox {
 }
 
 /// Every parameter of the collision mapper. `Default` is the configuration the project measured
-/// best; [`ColMapConfig::paper`] gives the paper's (DESIGN.md §4) values.
+/// best; [`ColMapConfig::paper`] gives the paper's values (docs/ARCHITECTURE.md, "Defaults").
 ///
 /// # Examples
 /// ```
@@ -107,7 +107,7 @@ pub struct ColMapConfig {
     /// The box a collision state marks non-traversable (ahead of the front plate), `base_link`.
     pub collision_box: RobotBox,
     /// A collision state leaves the bottom of its box this high above the box's minimum z
-    /// unlabelled, metres (`0` = the whole box, as in DESIGN.md §4 and [`ColMapConfig::paper`];
+    /// unlabelled, metres (`0` = the whole box, as in the paper and [`ColMapConfig::paper`];
     /// default 0.15). The collision box reaches down to the ground contact, so without a
     /// clearance the traversable ground in front of every bumped obstacle is labelled NTR along
     /// with the obstacle: measured on the pipeline's default run against the simulator's ground
@@ -150,7 +150,7 @@ impl Default for ColMapConfig {
 }
 
 impl ColMapConfig {
-    /// The paper's values (DESIGN.md §4). They differ from `Default` in one field:
+    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in one field:
     /// `collision_ground_clearance_m` is 0 (a collision labels its whole box NTR, the ground
     /// in front of the obstacle included).
     ///

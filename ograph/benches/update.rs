@@ -1,4 +1,4 @@
-//! One graph update for a 40 s map batch at the DESIGN.md defaults (0.5 m/s), with the fusion
+//! One graph update for a 40 s map batch at the default configuration (0.5 m/s), with the fusion
 //! that builds the batch and the sample extraction that follows it.
 //!
 //! The batch is synthesised from a deterministic forest floor: undulating ground (one voxel

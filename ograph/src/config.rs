@@ -48,7 +48,7 @@ impl VoxelFilter {
 }
 
 /// Every parameter of the online data graph. `Default` is the configuration the project
-/// measured best; [`OGraphConfig::paper`] gives the paper's (DESIGN.md §4) values.
+/// measured best; [`OGraphConfig::paper`] gives the paper's values (docs/ARCHITECTURE.md, "Defaults").
 ///
 /// # Examples
 /// ```
@@ -88,9 +88,9 @@ pub struct OGraphConfig {
     /// Which voxels of a node's region enter its training cube: `None` = all of them, the
     /// collision-map voxels without lidar returns (free space inside the robot boxes) included;
     /// `Some(filter)` = only voxels the filter keeps (e.g. `WithReturns`, the voxels an
-    /// estimator sees in a live map). Not in DESIGN.md; `None` keeps its behaviour.
+    /// estimator sees in a live map). Not in the paper; `None` keeps its behaviour.
     pub sample_filter: Option<VoxelFilter>,
-    /// Object-level NTR labels, metres (not in DESIGN.md; 0 = off, DESIGN's labels). A
+    /// Object-level NTR labels, metres (not in the paper; 0 = off, the paper's labels). A
     /// collision labels the part of an obstacle the robot's box touched; the rest of the object
     /// (a trunk's far side, the rest of a dense bush) is just as impassable. With a positive
     /// value, an unlabelled voxel with lidar returns takes the NTR label in training cubes when
@@ -108,7 +108,7 @@ pub struct OGraphConfig {
     /// A cube is a training sample only with at least this many voxels.
     pub min_cube_voxels: usize,
     /// A cube is a training sample only with at least this many labelled voxels (not in
-    /// DESIGN.md: a cube without labels adds nothing to the loss).
+    /// the paper: a cube without labels adds nothing to the loss).
     pub min_labelled_voxels: usize,
     /// A training cycle needs at least this many cubes.
     pub min_cubes_per_cycle: usize,
@@ -142,7 +142,7 @@ impl Default for OGraphConfig {
 }
 
 impl OGraphConfig {
-    /// The paper's values (DESIGN.md §4). They differ from `Default` in three fields:
+    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in three fields:
     /// - `sample_filter: None`: training cubes hold every labelled voxel, the free space
     ///   inside the robot boxes included (80 % of them in the pipeline's default run), not only
     ///   the voxels with returns an estimator sees in a live map (default

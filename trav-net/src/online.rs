@@ -92,7 +92,7 @@ impl std::fmt::Display for Strategy {
 }
 
 /// Online learning parameters. `Default` is the configuration the project measured best in
-/// its online pipeline; [`OnlineConfig::paper`] gives the paper's (DESIGN.md §4) values.
+/// its online pipeline; [`OnlineConfig::paper`] gives the paper's values (docs/ARCHITECTURE.md, "Defaults").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct OnlineConfig {
@@ -137,7 +137,7 @@ impl Default for OnlineConfig {
 }
 
 impl OnlineConfig {
-    /// The paper's values (DESIGN.md §4). They differ from `Default` in four fields:
+    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in four fields:
     /// - `cycle_period_s: 40.0`, the whole cycle period δt as the training budget (default 35
     ///   s: the step in flight may overrun the deadline by one step, so the cycle stays inside
     ///   δt = 40 s on 2 busy cores);

@@ -318,7 +318,7 @@ impl CoordSet {
     }
 }
 
-/// Coordinates of the `plane` benchmark case of DESIGN.md §7: side = ⌈√n⌉, sites
+/// Coordinates of the `plane` benchmark case of `trav-pipeline bench conv`: side = ⌈√n⌉, sites
 /// `(i, j, round(3·sin(i/7)))` for `i, j` in `0..side`, row-major (`i` outer), the first `n`.
 pub fn plane_coords(n: usize) -> Vec<Coord> {
     let side = (n as f64).sqrt().ceil() as i32;
@@ -335,7 +335,7 @@ pub fn plane_coords(n: usize) -> Vec<Coord> {
     out
 }
 
-/// Coordinates of the `dense` benchmark case of DESIGN.md §7: side = ⌈∛n⌉, sites `(i, j, k)` of
+/// Coordinates of the `dense` benchmark case of `trav-pipeline bench conv`: side = ⌈∛n⌉, sites `(i, j, k)` of
 /// the side³ cube in row-major order, the first `n`.
 pub fn dense_coords(n: usize) -> Vec<Coord> {
     let mut side = (n as f64).cbrt().round() as i32;

@@ -1,4 +1,4 @@
-//! The sparse UNet of DESIGN.md §4 (trav-net).
+//! The sparse UNet of the paper (described in the trav-net README).
 
 use std::sync::Arc;
 
@@ -16,7 +16,7 @@ use crate::layers::{
 };
 use crate::sparse::{CoordSet, KernelMap};
 
-/// Hyper-parameters of [`TravUNet`]. `Default` is the online configuration of DESIGN.md
+/// Hyper-parameters of [`TravUNet`]. `Default` is the paper's online configuration
 /// (base width C = 8, the `ohm` feature set of 12 features); [`TravNetConfig::offline`] gives
 /// the paper's offline width C = 16.
 #[derive(Config, Debug, PartialEq)]

@@ -220,7 +220,7 @@ pub struct FeatureSet {
     names: Vec<FeatureName>,
 }
 
-/// [`FeatureSet::ohm_ratio`]: DESIGN.md's `ohm` features with the raw hit, miss and sample
+/// [`FeatureSet::ohm_ratio`]: the paper's `ohm` features with the raw hit, miss and sample
 /// counts replaced by permeability. The counts grow with how often and how close the robot saw
 /// a voxel; without them the online pipeline's pooled held-out MCC over five scenes rose from
 /// 0.53–0.55 to 0.68–0.69. [`FeatureSet::paper`] gives `ohm`.
@@ -290,7 +290,7 @@ impl FeatureSet {
         Self::new(names)
     }
 
-    /// The paper's input features (DESIGN.md §4), [`FeatureSet::ohm`]; `Default` is
+    /// The paper's input features, [`FeatureSet::ohm`]; `Default` is
     /// [`FeatureSet::ohm_ratio`], which the project measured better across scenes.
     pub fn paper() -> Self {
         Self::ohm()

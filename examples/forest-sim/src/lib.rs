@@ -12,7 +12,6 @@ mod sim;
 mod terrain;
 mod world;
 
-pub use colmap::RobotBox;
 pub use driver::{OperatorConfig, PathFollowerConfig, PathStatus, VelocityCommand};
 pub use error::{ForestSimError, Result};
 pub use geometry::ObjectShape;

@@ -1,6 +1,5 @@
 //! The tracked robot: boxes, terrain following, blocking and collision detection.
 
-use colmap::RobotBox;
 use nalgebra::{Isometry3, Matrix3, Point3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -11,12 +10,11 @@ use crate::scene::Scene;
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RobotConfig {
-    /// The robot's body in base_link, metres (its bottom rests on the ground); default
-    /// [`RobotBox::PAPER_ROBOT`], a 1.0 × 0.7 m footprint.
-    pub robot_box: RobotBox,
-    /// The box in front of the robot whose contact with an obstacle is a collision, in
-    /// base_link; default [`RobotBox::PAPER_COLLISION`].
-    pub collision_box: RobotBox,
+    /// The robot's body `[min x, min y, min z, max x, max y, max z]` in base_link, metres
+    /// (its bottom rests on the ground; 1.0 × 0.7 m footprint).
+    pub robot_box: [f64; 6],
+    /// The box in front of the robot whose contact with an obstacle is a collision, in base_link.
+    pub collision_box: [f64; 6],
     /// Largest forward / reverse speed, m/s.
     pub max_speed: f64,
     /// Largest turn rate, rad/s.
@@ -26,12 +24,27 @@ pub struct RobotConfig {
 impl Default for RobotConfig {
     fn default() -> Self {
         Self {
-            robot_box: RobotBox::PAPER_ROBOT,
-            collision_box: RobotBox::PAPER_COLLISION,
+            robot_box: [-0.8, -0.35, -0.5, 0.2, 0.35, 0.8],
+            collision_box: [0.1, -0.35, -0.5, 0.4, 0.35, 0.8],
             max_speed: 1.0,
             max_turn_rate: 1.0,
         }
     }
+}
+
+/// Centre and half extents of a `[min, max]` box.
+fn box_parts(b: &[f64; 6]) -> (Vector3<f64>, Vector3<f64>) {
+    let center = Vector3::new(
+        0.5 * (b[0] + b[3]),
+        0.5 * (b[1] + b[4]),
+        0.5 * (b[2] + b[5]),
+    );
+    let half = Vector3::new(
+        0.5 * (b[3] - b[0]),
+        0.5 * (b[4] - b[1]),
+        0.5 * (b[5] - b[2]),
+    );
+    (center, half)
 }
 
 impl RobotConfig {
@@ -46,19 +59,19 @@ impl RobotConfig {
             ("robot.collision_box", &self.collision_box),
         ] {
             for a in 0..3 {
-                if !(b.min[a].is_finite() && b.max[a].is_finite() && b.max[a] > b.min[a]) {
+                if !(b[a].is_finite() && b[a + 3].is_finite() && b[a + 3] > b[a]) {
                     return Err(ForestSimError::InvalidConfig {
                         field,
-                        value: b.max[a] - b.min[a],
+                        value: b[a + 3] - b[a],
                         reason: "max must exceed min on every axis",
                     });
                 }
             }
         }
-        if self.robot_box.min[2] >= 0.0 {
+        if self.robot_box[2] >= 0.0 {
             return Err(ForestSimError::InvalidConfig {
                 field: "robot.robot_box",
-                value: self.robot_box.min[2],
+                value: self.robot_box[2],
                 reason: "min z (the ground contact) must be below base_link",
             });
         }
@@ -69,7 +82,7 @@ impl RobotConfig {
 
     /// Height of base_link above the ground contact, metres.
     pub fn ride_height(&self) -> f64 {
-        -self.robot_box.min[2]
+        -self.robot_box[2]
     }
 }
 
@@ -102,14 +115,14 @@ impl Body {
     /// base_link pose for a planar state: the footprint's corners rest on a least-squares
     /// plane through the terrain under them; base_link rides `ride_height` above it.
     pub(crate) fn pose(&self, scene: &Scene, s: &Planar) -> (Isometry3<f64>, f64) {
-        let ([u0, v0, _], [u1, v1, _]) = (self.config.robot_box.min, self.config.robot_box.max);
+        let b = &self.config.robot_box;
         let (c, sn) = (s.yaw.cos(), s.yaw.sin());
         let terrain = scene.terrain();
         // Sample a 3 x 3 grid over the footprint.
         let mut ata = Matrix3::<f64>::zeros();
         let mut atb = Vector3::<f64>::zeros();
-        for u in [u0, 0.5 * (u0 + u1), u1] {
-            for v in [v0, 0.5 * (v0 + v1), v1] {
+        for u in [b[0], 0.5 * (b[0] + b[3]), b[3]] {
+            for v in [b[1], 0.5 * (b[1] + b[4]), b[4]] {
                 let wx = s.x + c * u - sn * v;
                 let wy = s.y + sn * u + c * v;
                 let h = terrain.height(wx, wy);
@@ -144,12 +157,10 @@ impl Body {
     /// The world pose and half extents of a base_link box at `pose`.
     pub(crate) fn box_in_world(
         pose: &Isometry3<f64>,
-        b: &RobotBox,
+        b: &[f64; 6],
     ) -> (Isometry3<f64>, Vector3<f64>) {
-        (
-            pose * Translation3::from(b.center().coords),
-            b.half_extents(),
-        )
+        let (center, half) = box_parts(b);
+        (pose * Translation3::from(center), half)
     }
 
     /// Why the robot cannot stand at `s`, if it cannot.
@@ -157,9 +168,8 @@ impl Body {
         let (pose, slope) = self.pose(scene, s);
         let [x0, y0, x1, y1] = scene.bounds();
         let b = &self.config.robot_box;
-        let ([u0, v0, _], [u1, v1, _]) = (b.min, b.max);
         let (c, sn) = (s.yaw.cos(), s.yaw.sin());
-        for (u, v) in [(u0, v0), (u0, v1), (u1, v0), (u1, v1)] {
+        for (u, v) in [(b[0], b[1]), (b[0], b[4]), (b[3], b[1]), (b[3], b[4])] {
             let wx = s.x + c * u - sn * v;
             let wy = s.y + sn * u + c * v;
             if wx < x0 || wx > x1 || wy < y0 || wy > y1 {

@@ -426,7 +426,8 @@ impl Simulator {
         let yaw = wrap_angle(s.yaw + cmd.angular * dt);
         let mid = s.yaw + 0.5 * cmd.angular * dt;
         // Skid steering turns about the footprint's centre, not about base_link.
-        let cx = self.config.robot.robot_box.center().x;
+        let b = &self.config.robot.robot_box;
+        let cx = 0.5 * (b[0] + b[3]);
         let pivot = |p: &Planar, new_yaw: f64| Planar {
             x: p.x + cx * (p.yaw.cos() - new_yaw.cos()),
             y: p.y + cx * (p.yaw.sin() - new_yaw.sin()),

@@ -81,7 +81,7 @@ fn bad_run_configs_are_rejected() {
         })
     ));
     c.duration_s = 1.0;
-    c.robot.robot_box.max[0] = -2.0;
+    c.robot.robot_box[3] = -2.0;
     assert!(matches!(
         Simulator::new(c),
         Err(ForestSimError::InvalidConfig {

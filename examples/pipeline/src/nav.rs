@@ -76,6 +76,7 @@ use voxmap::{VoxMapConfig, VoxelMap};
 
 use trav_pipeline::Estimator;
 use trav_pipeline::estimator::map_voxels;
+use trav_pipeline::recording::RobotBoxes;
 
 /// Autonomous navigation: goals, the loop's timing, failure detection and the baseline.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -662,7 +663,10 @@ impl<'a> Robot<'a> {
             setup.map.resolution,
             builder.config().max_cost(),
         )?;
-        let bumper = setup.sim.robot.collision_box.center().coords;
+        let bumper = RobotBoxes::of_simulation(&setup.sim.robot)
+            .collision_box
+            .center()
+            .coords;
         Ok(Self {
             sim,
             map,
@@ -942,7 +946,7 @@ pub fn navigate(
 ) -> Result<NavReport> {
     config.validate()?;
     let b = &setup.sim.robot.robot_box;
-    let goals = sample_goals(&setup.scene, config, b.max[2] - b.min[2], seed)?;
+    let goals = sample_goals(&setup.scene, config, b[5] - b[2], seed)?;
     let [sx, sy, _] = setup.scene.start();
     let mut sources = Vec::new();
     if goals.is_empty() {

@@ -97,10 +97,7 @@ impl RecordingMeta {
                 xyz: config.lidar.mount_xyz,
                 rpy: config.lidar.mount_rpy,
             },
-            RobotBoxes {
-                robot_box: config.robot.robot_box,
-                collision_box: config.robot.collision_box,
-            },
+            RobotBoxes::of_simulation(&config.robot),
             notes,
         )
     }
@@ -172,6 +169,17 @@ pub struct RobotBoxes {
     /// The box a collision state marks non-traversable (ahead of the front plate).
     #[serde(with = "box_array")]
     pub collision_box: RobotBox,
+}
+
+impl RobotBoxes {
+    /// The boxes of a simulated robot (forest-sim stores them as `[min xyz, max xyz]`).
+    pub fn of_simulation(robot: &forest_sim::RobotConfig) -> Self {
+        let b = |v: [f64; 6]| RobotBox::new([v[0], v[1], v[2]], [v[3], v[4], v[5]]);
+        Self {
+            robot_box: b(robot.robot_box),
+            collision_box: b(robot.collision_box),
+        }
+    }
 }
 
 impl Default for RobotBoxes {

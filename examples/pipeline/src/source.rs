@@ -102,10 +102,7 @@ impl SimSource {
     pub fn new(config: SimConfig) -> Result<Self> {
         let start = config.start_time;
         let duration = config.duration_s;
-        let boxes = RobotBoxes {
-            robot_box: config.robot.robot_box,
-            collision_box: config.robot.collision_box,
-        };
+        let boxes = RobotBoxes::of_simulation(&config.robot);
         let sim = Simulator::new(config).context("simulator")?;
         Ok(Self {
             sim,

@@ -389,9 +389,10 @@ fn the_robot_boxes_have_one_definition() {
     let colmap = ColMapConfig::default();
     assert_eq!(colmap.robot_box, paper.robot_box);
     assert_eq!(colmap.collision_box, paper.collision_box);
-    let robot = RobotConfig::default();
-    assert_eq!(robot.robot_box, paper.robot_box);
-    assert_eq!(robot.collision_box, paper.collision_box);
+    // The simulated robot is built to the same boxes (forest-sim keeps its own copy: it may
+    // depend on voxmap only).
+    let robot = RobotBoxes::of_simulation(&RobotConfig::default());
+    assert_eq!(robot, paper);
     // A recording without `[robot]` has the paper's boxes.
     let meta: RecordingMeta = toml::from_str("[sensor]\nxyz = [0.0, 0.0, 0.5]\n").unwrap();
     assert_eq!(meta.robot, paper);

@@ -17,8 +17,9 @@ fn tiny_sim(seed: u64, minutes: f64) -> SimConfig {
 
 fn tiny_session(sim: &SimConfig) -> SessionConfig {
     let mut c = SessionConfig::default();
-    c.colmap.robot_box = sim.robot.robot_box;
-    c.colmap.collision_box = sim.robot.collision_box;
+    let boxes = trav_pipeline::recording::RobotBoxes::of_simulation(&sim.robot);
+    c.colmap.robot_box = boxes.robot_box;
+    c.colmap.collision_box = boxes.collision_box;
     c.graph.cycle_period_s = 10.0;
     c.graph.cube_voxels = 16;
     c.graph.min_cube_voxels = 20;
