@@ -224,6 +224,7 @@ impl OGraph {
     }
 
     /// Rebuilds a graph from stored parts (persistence), re-deriving the spatial index.
+    #[cfg(feature = "persistence")]
     #[allow(clippy::too_many_arguments)] // the stored fields, one by one
     pub(crate) fn from_parts(
         config: OGraphConfig,

@@ -4,6 +4,7 @@ mod batch;
 mod config;
 mod error;
 mod graph;
+#[cfg(feature = "persistence")]
 mod persist;
 mod samples;
 
@@ -11,6 +12,7 @@ pub use batch::{BatchVoxel, MapBatch, SnapshotBuffer, SnapshotInfo};
 pub use config::{OGraphConfig, VoxelFilter};
 pub use error::{OGraphError, Result};
 pub use graph::{GraphMemory, GraphVoxel, Node, NodeId, OGraph, UpdateReport};
+#[cfg(feature = "persistence")]
 pub use persist::FORMAT_VERSION;
 pub use samples::{TrainingSample, TrainingSet};
 

@@ -248,6 +248,7 @@ fn growth_covers_a_bumped_trunk_but_not_the_ground_or_permeable_vegetation() {
     assert!(s.label_mask[row] && s.labels[row] == 0.0);
 }
 
+#[cfg(feature = "persistence")]
 #[test]
 fn growth_is_set_on_a_loaded_graph_and_checked() {
     let k = VoxelKey::new(0, 0, 0);

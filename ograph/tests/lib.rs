@@ -4,6 +4,7 @@
 mod common;
 mod growth;
 mod nodes;
+#[cfg(feature = "persistence")]
 mod persist;
 mod samples;
 mod stitching;

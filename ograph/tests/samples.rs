@@ -98,6 +98,7 @@ fn samples_are_reproducible() {
     assert_eq!(sa, sb);
     assert_eq!(sa, a.samples(&set));
     assert!(sa.samples.windows(2).all(|w| w[0].node_id < w[1].node_id));
+    #[cfg(feature = "persistence")]
     assert_eq!(a.to_bytes().unwrap(), b.to_bytes().unwrap());
 }
 
@@ -133,10 +134,13 @@ fn thresholds_and_change_flags() {
     })
     .unwrap();
     assert!(strict.samples(&set).is_empty());
-    let mut big = graph.clone();
-    let bytes = big.to_bytes().unwrap();
-    big = ograph::OGraph::from_bytes(&bytes, std::path::Path::new("mem")).unwrap();
-    assert_eq!(big.samples(&set), samples);
+    #[cfg(feature = "persistence")]
+    {
+        // The thresholds survive a save and load.
+        let bytes = graph.to_bytes().unwrap();
+        let back = ograph::OGraph::from_bytes(&bytes, std::path::Path::new("mem")).unwrap();
+        assert_eq!(back.samples(&set), samples);
+    }
     let max = samples.samples.iter().map(|s| s.len()).max().unwrap();
     let mut cfg_bytes_graph = ograph::OGraph::new(OGraphConfig {
         min_cube_voxels: max,

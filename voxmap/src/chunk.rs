@@ -89,6 +89,7 @@ impl Chunk {
 
     /// Whether every layer vector has a length the layer configuration allows (0, or a full
     /// chunk for a layer that is on; surface layers allocated together).
+    #[cfg(feature = "persistence")]
     pub fn matches(&self, layers: &LayerConfig) -> bool {
         let n = CHUNK_VOXELS;
         let ok = |len: usize, on: bool| len == 0 || (on && len == n);

@@ -23,6 +23,7 @@ mod error;
 mod key;
 mod map;
 mod ndt;
+#[cfg(feature = "persistence")]
 mod persist;
 mod voxel;
 mod walk;

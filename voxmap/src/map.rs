@@ -1,8 +1,10 @@
 //! The voxel map: chunk storage, ray integration, the robot-centric local map and queries.
 
+#[cfg(feature = "rayon")]
 use std::sync::Arc;
 
 use nalgebra::{Point3, Vector3};
+#[cfg(feature = "rayon")]
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 use serde::{Deserialize, Serialize};
@@ -186,6 +188,7 @@ pub struct VoxelMap {
     /// Inclusive chunk-key bounds of the local map, once a centre is set.
     bounds: Option<(ChunkKey, ChunkKey)>,
     center: Option<Point3<f64>>,
+    #[cfg(feature = "rayon")]
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
@@ -202,6 +205,7 @@ impl Shard {
         self.index.get(c).map(|&i| &self.chunks[i])
     }
 
+    #[cfg(feature = "persistence")]
     fn insert(&mut self, k: ChunkKey, c: Chunk) {
         self.index.insert(k, self.chunks.len());
         self.chunks.push(c);
@@ -234,31 +238,45 @@ impl VoxelMap {
     /// [`VoxMapError::InvalidConfig`] if the configuration does not validate.
     pub fn new(config: VoxMapConfig) -> Result<Self> {
         config.validate()?;
-        let pool = if config.threads > 0 {
-            Some(Arc::new(
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(config.threads)
-                    .build()
-                    .map_err(|e| VoxMapError::InvalidConfig {
-                        field: "threads",
-                        value: format!("{} ({e})", config.threads),
-                        reason: "the thread pool could not be built",
-                    })?,
-            ))
-        } else {
-            None
+        #[cfg(feature = "rayon")]
+        let (pool, shards) = {
+            let pool = if config.threads > 0 {
+                Some(Arc::new(
+                    rayon::ThreadPoolBuilder::new()
+                        .num_threads(config.threads)
+                        .build()
+                        .map_err(|e| VoxMapError::InvalidConfig {
+                            field: "threads",
+                            value: format!("{} ({e})", config.threads),
+                            reason: "the thread pool could not be built",
+                        })?,
+                ))
+            } else {
+                None
+            };
+            let shards = match &pool {
+                Some(p) => p.current_num_threads(),
+                None => rayon::current_num_threads(),
+            };
+            (pool, shards.max(1))
         };
-        let shards = match &pool {
-            Some(p) => p.current_num_threads(),
-            None => rayon::current_num_threads(),
-        }
-        .max(1);
+        #[cfg(not(feature = "rayon"))]
+        let shards = if config.threads > 1 {
+            return Err(VoxMapError::InvalidConfig {
+                field: "threads",
+                value: config.threads.to_string(),
+                reason: "voxmap was built without its `rayon` feature: 0 or 1 (the calling thread)",
+            });
+        } else {
+            1
+        };
         Ok(Self {
             params: Params::new(&config),
             config,
             shards: vec![Shard::default(); shards],
             bounds: None,
             center: None,
+            #[cfg(feature = "rayon")]
             pool,
         })
     }
@@ -291,12 +309,15 @@ impl VoxelMap {
         self.center
     }
 
-    /// Threads `integrate` uses.
+    /// Threads `integrate` uses (1 without the `rayon` feature).
     pub fn threads(&self) -> usize {
-        match &self.pool {
+        #[cfg(feature = "rayon")]
+        return match &self.pool {
             Some(p) => p.current_num_threads(),
             None => rayon::current_num_threads(),
-        }
+        };
+        #[cfg(not(feature = "rayon"))]
+        1
     }
 
     /// Integrates a batch of rays, in order.
@@ -315,6 +336,7 @@ impl VoxelMap {
         let run = |(t, shard): (usize, &mut Shard)| {
             integrate_shard(&params, layers, bounds, rays, t, n, shard)
         };
+        #[cfg(feature = "rayon")]
         let results: Vec<(IntegrationStats, u64)> = if n == 1 || rays.len() < 1024 {
             self.shards.iter_mut().enumerate().map(run).collect()
         } else {
@@ -325,6 +347,9 @@ impl VoxelMap {
                 None => self.shards.par_iter_mut().enumerate().map(run).collect(),
             }
         };
+        #[cfg(not(feature = "rayon"))]
+        let results: Vec<(IntegrationStats, u64)> =
+            self.shards.iter_mut().enumerate().map(run).collect();
         let mut stats = results.first().map(|r| r.0).unwrap_or(IntegrationStats {
             rays: rays.len(),
             ..Default::default()
@@ -784,12 +809,14 @@ impl VoxelMap {
         FeatureMatrix::from_voxels(v.iter().map(|(k, v)| (k, v)), set)
     }
 
+    #[cfg(feature = "persistence")]
     pub(crate) fn raw_parts(&self) -> (Vec<(ChunkKey, &Chunk)>, ChunkBounds) {
         let mut v: Vec<(ChunkKey, &Chunk)> = self.chunks_unsorted().collect();
         v.sort_unstable_by_key(|(k, _)| *k);
         (v, self.bounds)
     }
 
+    #[cfg(feature = "persistence")]
     pub(crate) fn from_raw_parts(
         config: VoxMapConfig,
         chunks: Vec<(ChunkKey, Chunk)>,

@@ -230,6 +230,7 @@ fn bad_samples_are_counted() {
     assert!(map.voxel_at(&Point3::new(10.5, 0.0, 0.0)).is_none());
 }
 
+#[cfg(feature = "rayon")]
 fn sweeps() -> Vec<Vec<Ray>> {
     let trunks = sweep::trunks(1);
     (0..2)
@@ -245,6 +246,7 @@ fn sweeps() -> Vec<Vec<Ray>> {
 
 /// The map is identical bit for bit for 1 and 2 threads (and 3 and 4: a thread count that is
 /// not a power of two shards differently), unbounded and as a local map whose bounds cut rays.
+#[cfg(feature = "rayon")]
 #[test]
 fn deterministic_across_threads() {
     let sweeps = sweeps();
@@ -279,6 +281,7 @@ fn deterministic_across_threads() {
     assert!(sa[0].secondary > 0, "the fixture has secondary returns");
 }
 
+#[cfg(feature = "rayon")]
 fn bincode_bits(v: &voxmap::Voxel) -> Vec<u64> {
     let mut b = vec![
         v.observed as u64,
@@ -354,4 +357,34 @@ fn secondary_returns_are_associated() {
     assert!((v.secondary_range_std - 0.02).abs() < 1e-5);
     // The second return does not touch occupancy.
     assert!(!v.observed);
+}
+
+/// Without the `rayon` feature integration runs on the calling thread: a thread count above 1
+/// is a configuration error naming the field, 0 and 1 build.
+#[cfg(not(feature = "rayon"))]
+#[test]
+fn without_rayon_only_the_calling_thread_integrates() {
+    for threads in [0, 1] {
+        let m = VoxelMap::new(VoxMapConfig {
+            threads,
+            ..VoxMapConfig::default()
+        })
+        .unwrap();
+        assert_eq!(m.threads(), 1);
+    }
+    let err = VoxelMap::new(VoxMapConfig {
+        threads: 2,
+        ..VoxMapConfig::default()
+    })
+    .unwrap_err();
+    assert!(
+        matches!(
+            err,
+            voxmap::VoxMapError::InvalidConfig {
+                field: "threads",
+                ..
+            }
+        ),
+        "{err}"
+    );
 }

@@ -40,6 +40,7 @@ fn small_map() -> VoxelMap {
     map
 }
 
+#[cfg(feature = "persistence")]
 #[test]
 fn save_load_round_trip() {
     let dir = tempfile::tempdir().unwrap();
@@ -59,6 +60,7 @@ fn save_load_round_trip() {
     assert_eq!(a.voxels(), b.voxels());
 }
 
+#[cfg(feature = "persistence")]
 #[test]
 fn corrupt_map_file_is_an_error_and_keeps_the_previous_file() {
     let dir = tempfile::tempdir().unwrap();
@@ -200,6 +202,7 @@ fn invalid_config_is_an_error() {
     );
 }
 
+#[cfg(feature = "persistence")]
 fn random_rays() -> impl Strategy<Value = Vec<voxmap::Ray>> {
     prop::collection::vec(
         (
@@ -222,6 +225,7 @@ fn random_rays() -> impl Strategy<Value = Vec<voxmap::Ray>> {
     })
 }
 
+#[cfg(feature = "persistence")]
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(24))]
     /// Any map survives save → load unchanged, and its CSV export reads back to the same values.
