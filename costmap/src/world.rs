@@ -1,7 +1,7 @@
 //! A world-fixed navigation grid: robot-centric costmaps accumulated over the operating area,
 //! with contact memory, and planning on it.
 
-use nalgebra::Point3;
+use nalgebra::{Point2, Point3};
 use serde::{Deserialize, Serialize};
 
 use crate::config::MAX_CELLS;
@@ -42,12 +42,13 @@ impl Default for GridPlanConfig {
 ///
 /// # Examples
 /// ```
-/// use costmap::{GridPlanConfig, NavGrid, na::Point3};
-/// let mut grid = NavGrid::new([0.0, 0.0, 4.0, 4.0], 0.1, 11.0).unwrap();
+/// use costmap::{GridPlanConfig, NavGrid, na::{Point2, Point3}};
+/// let mut grid = NavGrid::new(Point2::new(0.0, 0.0), Point2::new(4.0, 4.0), 0.1, 11.0).unwrap();
 /// // A collision point at (2, 2): the cells within 0.5 m are impassable.
-/// grid.add_bump([2.0, 2.0], 0.5);
+/// grid.add_bump(&Point2::new(2.0, 2.0), 0.5);
 /// let config = GridPlanConfig { unknown_cost: 1.0, ..GridPlanConfig::default() };
-/// let path = grid.plan(&Point3::new(0.5, 2.0, 0.0), [3.5, 2.0], &config).unwrap().unwrap();
+/// let goal = Point2::new(3.5, 2.0);
+/// let path = grid.plan(&Point3::new(0.5, 2.0, 0.0), &goal, &config).unwrap().unwrap();
 /// assert!(path.iter().all(|p| (p.x - 2.0).hypot(p.y - 2.0) > 0.5));
 /// ```
 #[derive(Clone, Debug)]
@@ -65,24 +66,24 @@ pub struct NavGrid {
 }
 
 impl NavGrid {
-    /// An all-unknown grid over `area` (`[x_min, y_min, x_max, y_max]`, world frame, metres),
-    /// snapped outwards to the `resolution` grid; `max_cost` is the highest finite cell cost
+    /// An all-unknown grid over the rectangle `min`..`max` (world frame, metres), snapped
+    /// outwards to the `resolution` grid; `max_cost` is the highest finite cell cost
     /// ([`crate::CostmapConfig::max_cost`] of the costmaps it takes in).
     ///
     /// # Errors
     /// [`CostmapError::InvalidConfig`] for a non-finite or empty area, a non-positive
     /// resolution or more than [`MAX_CELLS`] cells.
-    pub fn new(area: [f64; 4], resolution: f64, max_cost: f32) -> Result<Self> {
-        let [x0, y0, x1, y1] = area;
+    pub fn new(min: Point2<f64>, max: Point2<f64>, resolution: f64, max_cost: f32) -> Result<Self> {
+        let (x0, y0, x1, y1) = (min.x, min.y, max.x, max.y);
         let valid = resolution.is_finite()
             && resolution > 0.0
-            && area.iter().all(|v| v.is_finite())
+            && [x0, y0, x1, y1].iter().all(|v| v.is_finite())
             && x1 > x0
             && y1 > y0;
         if !valid {
             return Err(CostmapError::InvalidConfig {
                 field: "nav_grid.area",
-                reason: format!("bad area {area:?} or resolution {resolution}"),
+                reason: format!("bad area ({x0}, {y0})..({x1}, {y1}) or resolution {resolution}"),
             });
         }
         let origin = [
@@ -120,31 +121,30 @@ impl NavGrid {
         self.resolution
     }
 
-    /// `(col, row)` of the cell holding world `(x, y)`, if inside.
-    pub fn cell_at(&self, x: f64, y: f64) -> Option<(usize, usize)> {
-        let c = ((x - self.origin[0]) / self.resolution).floor();
-        let r = ((y - self.origin[1]) / self.resolution).floor();
+    /// `(col, row)` of the cell holding the world point `p` (x, y), if inside.
+    pub fn cell_at(&self, p: &Point2<f64>) -> Option<(usize, usize)> {
+        let c = ((p.x - self.origin[0]) / self.resolution).floor();
+        let r = ((p.y - self.origin[1]) / self.resolution).floor();
         (c >= 0.0 && r >= 0.0 && (c as usize) < self.cols && (r as usize) < self.rows)
             .then_some((c as usize, r as usize))
     }
 
     /// World x, y of a cell's centre, metres.
-    pub fn cell_center(&self, col: usize, row: usize) -> [f64; 2] {
-        [
+    pub fn cell_center(&self, col: usize, row: usize) -> Point2<f64> {
+        Point2::new(
             self.origin[0] + (col as f64 + 0.5) * self.resolution,
             self.origin[1] + (row as f64 + 0.5) * self.resolution,
-        ]
+        )
     }
 
-    /// The cost of the cell holding world `(x, y)` (NaN unknown), if inside.
-    pub fn cost_at(&self, x: f64, y: f64) -> Option<f32> {
-        self.cell_at(x, y)
-            .map(|(c, r)| self.cost[r * self.cols + c])
+    /// The cost of the cell holding the world point `p` (NaN unknown), if inside.
+    pub fn cost_at(&self, p: &Point2<f64>) -> Option<f32> {
+        self.cell_at(p).map(|(c, r)| self.cost[r * self.cols + c])
     }
 
-    /// Whether the cell holding world `(x, y)` is near a collision point.
-    pub fn bumped_at(&self, x: f64, y: f64) -> bool {
-        self.cell_at(x, y)
+    /// Whether the cell holding the world point `p` is near a collision point.
+    pub fn bumped_at(&self, p: &Point2<f64>) -> bool {
+        self.cell_at(p)
             .is_some_and(|(c, r)| self.bumped[r * self.cols + c])
     }
 
@@ -157,7 +157,7 @@ impl NavGrid {
                 continue;
             }
             let p = local.cell_center(i % local.cols(), i / local.cols());
-            if let Some((c, r)) = self.cell_at(p.x, p.y) {
+            if let Some((c, r)) = self.cell_at(&p) {
                 let j = r * self.cols + c;
                 self.cost[j] = cost;
                 self.inscribed[j] = nav2[i] == NAV2_INSCRIBED;
@@ -167,8 +167,8 @@ impl NavGrid {
 
     /// Makes the cells whose centre lies within `radius` of world `p` impassable (a collision
     /// point: the robot was stopped there).
-    pub fn add_bump(&mut self, p: [f64; 2], radius: f64) {
-        if !(p.iter().all(|v| v.is_finite()) && radius.is_finite() && radius >= 0.0) {
+    pub fn add_bump(&mut self, p: &Point2<f64>, radius: f64) {
+        if !(p.x.is_finite() && p.y.is_finite() && radius.is_finite() && radius >= 0.0) {
             return;
         }
         let r = self.resolution;
@@ -177,10 +177,9 @@ impl NavGrid {
             let hi = (((v + radius - o) / r).ceil().max(0.0) as usize).min(n);
             lo..hi
         };
-        for row in span(p[1], self.origin[1], self.rows) {
-            for col in span(p[0], self.origin[0], self.cols) {
-                let q = self.cell_center(col, row);
-                if (q[0] - p[0]).hypot(q[1] - p[1]) <= radius {
+        for row in span(p.y, self.origin[1], self.rows) {
+            for col in span(p.x, self.origin[0], self.cols) {
+                if (self.cell_center(col, row) - p).norm() <= radius {
                     self.bumped[row * self.cols + col] = true;
                 }
             }
@@ -200,7 +199,7 @@ impl NavGrid {
     pub fn plan(
         &self,
         robot: &Point3<f64>,
-        goal: [f64; 2],
+        goal: &Point2<f64>,
         config: &GridPlanConfig,
     ) -> Result<Option<Vec<Point3<f64>>>> {
         if config.unknown_cost.is_nan() || config.unknown_cost < 0.0 {
@@ -209,12 +208,13 @@ impl NavGrid {
                 reason: format!("must be ≥ 0 (inf: impassable), got {}", config.unknown_cost),
             });
         }
-        let Some(start) = self.cell_at(robot.x, robot.y) else {
+        let robot_xy = robot.xy();
+        let Some(start) = self.cell_at(&robot_xy) else {
             return Ok(None);
         };
         let near_robot = |i: usize| {
-            let p = self.cell_center(i % self.cols, i / self.cols);
-            (p[0] - robot.x).hypot(p[1] - robot.y) <= config.escape_radius_m
+            (self.cell_center(i % self.cols, i / self.cols) - robot_xy).norm()
+                <= config.escape_radius_m
         };
         let grid: Vec<f32> = (0..self.cost.len())
             .map(|i| {
@@ -236,13 +236,12 @@ impl NavGrid {
             allow_corner_cutting: false,
         };
         let seen = reachable_cells(&grid, self.cols, self.rows, start, &planner)?;
-        let target = match self.cell_at(goal[0], goal[1]) {
+        let target = match self.cell_at(goal) {
             Some((c, r)) if seen[r * self.cols + c] => (c, r),
             _ => {
                 let mut best: Option<(f64, usize)> = None;
                 for (i, _) in seen.iter().enumerate().filter(|(_, s)| **s) {
-                    let p = self.cell_center(i % self.cols, i / self.cols);
-                    let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
+                    let d = (self.cell_center(i % self.cols, i / self.cols) - goal).norm();
                     if best.is_none_or(|(bd, _)| d < bd) {
                         best = Some((d, i));
                     }
@@ -270,8 +269,8 @@ impl NavGrid {
                 .iter()
                 .skip(1)
                 .map(|&(c, r)| {
-                    let [x, y] = self.cell_center(c, r);
-                    Point3::new(x, y, robot.z)
+                    let p = self.cell_center(c, r);
+                    Point3::new(p.x, p.y, robot.z)
                 })
                 .collect()
         }))
@@ -285,39 +284,40 @@ mod tests {
 
     #[test]
     fn nav_grid_plans_around_lethal_cells_to_the_nearest_reachable_cell() {
-        let mut grid = NavGrid::new([0.0, 0.0, 2.0, 2.0], 0.1, 11.0).unwrap();
+        let mut grid =
+            NavGrid::new(Point2::new(0.0, 0.0), Point2::new(2.0, 2.0), 0.1, 11.0).unwrap();
         assert_eq!((grid.cols, grid.rows), (20, 20));
         grid.cost.iter_mut().for_each(|c| *c = 1.0);
         // A lethal ring (0.25 m <= d <= 0.4 m) around the goal: it cannot be reached.
-        let goal = [1.45, 1.45];
+        let goal = Point2::new(1.45, 1.45);
         for r in 0..20 {
             for c in 0..20 {
                 let p = grid.cell_center(c, r);
-                let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
+                let d = (p.x - goal.x).hypot(p.y - goal.y);
                 if (0.25..=0.4).contains(&d) {
                     grid.cost[r * 20 + c] = f32::INFINITY;
                 }
             }
         }
-        grid.add_bump([0.85, 0.55], 0.2);
+        grid.add_bump(&Point2::new(0.85, 0.55), 0.2);
         let config = GridPlanConfig::default();
         let robot = Point3::new(0.25, 0.25, 0.3);
-        let path = grid.plan(&robot, goal, &config).unwrap().unwrap();
+        let path = grid.plan(&robot, &goal, &config).unwrap().unwrap();
         // Brute force: the passable cells outside the ring and the bump, nearest the goal.
         let mut best = f64::INFINITY;
         for r in 0..20 {
             for c in 0..20 {
                 let p = grid.cell_center(c, r);
-                let d = (p[0] - goal[0]).hypot(p[1] - goal[1]);
+                let d = (p.x - goal.x).hypot(p.y - goal.y);
                 if d > 0.4 && !grid.bumped[r * 20 + c] {
                     best = best.min(d);
                 }
             }
         }
         let end = path.last().unwrap();
-        assert!(((end.x - goal[0]).hypot(end.y - goal[1]) - best).abs() < 1e-9);
+        assert!(((end.x - goal.x).hypot(end.y - goal.y) - best).abs() < 1e-9);
         for p in &path {
-            assert!(grid.cost_at(p.x, p.y).unwrap().is_finite());
+            assert!(grid.cost_at(&p.xy()).unwrap().is_finite());
             assert!((p.x - 0.85).hypot(p.y - 0.55) > 0.2 - 1e-9, "{p:?}");
         }
         // Consecutive cells are neighbours.
@@ -330,13 +330,13 @@ mod tests {
             unknown_cost: f32::INFINITY,
             ..GridPlanConfig::default()
         };
-        assert!(grid.plan(&robot, goal, &closed).unwrap().is_none());
-        assert!(grid.plan(&robot, goal, &config).unwrap().is_some());
-        assert!(NavGrid::new([0.0, 0.0, -1.0, 2.0], 0.1, 11.0).is_err());
+        assert!(grid.plan(&robot, &goal, &closed).unwrap().is_none());
+        assert!(grid.plan(&robot, &goal, &config).unwrap().is_some());
+        assert!(NavGrid::new(Point2::new(0.0, 0.0), Point2::new(-1.0, 2.0), 0.1, 11.0).is_err());
         let nan = GridPlanConfig {
             unknown_cost: f32::NAN,
             ..GridPlanConfig::default()
         };
-        assert!(grid.plan(&robot, goal, &nan).is_err());
+        assert!(grid.plan(&robot, &goal, &nan).is_err());
     }
 }

@@ -68,7 +68,7 @@ use costmap::{
 use forest_sim::{
     CollisionState, DriftConfig, Driver, PathStatus, Scene, SimConfig, Simulator, VelocityCommand,
 };
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point2, Point3, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -659,7 +659,8 @@ impl<'a> Robot<'a> {
         let m = config.geofence_margin_m;
         let [x0, y0, x1, y1] = setup.scene.bounds();
         let grid = NavGrid::new(
-            [x0 + m, y0 + m, x1 - m, y1 - m],
+            Point2::new(x0 + m, y0 + m),
+            Point2::new(x1 - m, y1 - m),
             setup.map.resolution,
             builder.config().max_cost(),
         )?;
@@ -700,7 +701,7 @@ impl<'a> Robot<'a> {
         let collided = step.pose.collision == CollisionState::Collision;
         if collided && self.config.bump_memory {
             let p = step.pose.estimated * Point3::from(self.bumper);
-            self.grid.add_bump([p.x, p.y], self.config.bump_radius_m);
+            self.grid.add_bump(&p.xy(), self.config.bump_radius_m);
         }
         collided
     }
@@ -748,7 +749,10 @@ impl<'a> Robot<'a> {
         }
         let robot = self.estimated();
         Ok(
-            match self.grid.plan(&robot, goal, &self.config.grid_plan())? {
+            match self
+                .grid
+                .plan(&robot, &Point2::from(goal), &self.config.grid_plan())?
+            {
                 Some(points) if !points.is_empty() => Planned::Path(points),
                 _ => Planned::None,
             },
