@@ -18,10 +18,7 @@ pub use burn;
 pub use checkpoint::{CHECKPOINT_VERSION, ENSEMBLE_CHECKPOINT_VERSION};
 pub use data::{AugmentConfig, Batch, Sample, StandardScaler, augment};
 pub use error::{Result, TravNetError};
-pub use fast::{
-    BENCH_REPS, BenchCase, ConvBenchReport, Parallelism, bench_conv, fast_conv_backward,
-    fast_conv_forward,
-};
+pub use fast::{Parallelism, fast_conv_backward, fast_conv_forward};
 #[cfg(feature = "flex")]
 pub use fast_autodiff::{fast_submanifold_conv, try_fast_submanifold_conv};
 pub use layers::{

@@ -115,6 +115,14 @@ pub struct OnlineConfig {
     /// (decided per cycle). `0`: every continuing cycle fine-tunes (DESIGN.md §4). Base models
     /// always fine-tune.
     pub lr_warmup_steps: usize,
+    /// A base model (`bm1-*`) starts from its own weights but with its input scaler refitted
+    /// on the new world's samples of that cycle (not in DESIGN.md; `false`: the base's scaler,
+    /// as the paper). Another lidar's intensity calibration, noise or mount shifts every
+    /// feature's distribution; re-standardising the inputs on the robot's own data maps them
+    /// back to the ranges the base network learned (the input-side analogue of adaptive batch
+    /// normalisation, Li et al. 2016).
+    #[serde(default)]
+    pub refit_base_scaler: bool,
 }
 
 impl Default for OnlineConfig {
@@ -132,6 +140,7 @@ impl Default for OnlineConfig {
                 ..TrainConfig::default()
             },
             lr_warmup_steps: 100,
+            refit_base_scaler: false,
         }
     }
 }
@@ -488,10 +497,15 @@ impl Worker {
         train.seed = train.seed.wrapping_add((cycle * k + member) as u64);
         match (&self.base, self.config.strategy.init) {
             (Some(base), InitSource::Base) => {
+                let scaler = if self.config.refit_base_scaler {
+                    StandardScaler::fit(samples.iter().copied(), base.config.in_features)?
+                } else {
+                    base.scaler.clone()
+                };
                 let t = Trainer::new(
                     base.net.clone(),
                     base.config.clone(),
-                    base.scaler.clone(),
+                    scaler,
                     train,
                     &self.device,
                 )?;

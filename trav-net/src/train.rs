@@ -36,6 +36,14 @@ pub struct TrainConfig {
     pub weight_ntr: f32,
     /// Class weight of TR voxels (label 1).
     pub weight_tr: f32,
+    /// Lower bound of the NTR class's share of the loss, in `[0, 1)` (not in DESIGN.md; `0`:
+    /// off, the fixed weights). When the labelled voxels of the training set, weighted by
+    /// `weight_ntr` and `weight_tr`, give NTR a smaller share than this, [`Trainer::fit`]
+    /// raises the NTR weight until they give exactly this share (see
+    /// [`TrainConfig::class_weights`]). A robot that bumps rarely collects a hundred TR labels
+    /// per NTR one; with fixed weights the loss is then minimised by calling everything TR.
+    #[serde(default)]
+    pub min_ntr_share: f32,
     /// Augmentation.
     pub augment: AugmentConfig,
     /// Seed of shuffling and augmentation.
@@ -70,6 +78,7 @@ impl Default for TrainConfig {
             patience: 2,
             weight_ntr: 2.0,
             weight_tr: 0.5,
+            min_ntr_share: 0.0,
             augment: AugmentConfig::default(),
             seed: 0,
             threshold: 0.5,
@@ -92,6 +101,7 @@ impl TrainConfig {
             && self.weight_ntr >= 0.0
             && self.weight_tr >= 0.0
             && self.weight_ntr + self.weight_tr > 0.0
+            && (0.0..1.0).contains(&self.min_ntr_share)
             && (0.0..1.0).contains(&self.ema_decay)
             && !(self.ema_decay > 0.0 && self.swa_start_steps.is_some());
         if ok {
@@ -101,6 +111,35 @@ impl TrainConfig {
                 reason: format!("invalid training config {self:?}"),
             })
         }
+    }
+}
+
+impl TrainConfig {
+    /// The class weights `(ntr, tr)` for a training set of `n_ntr` NTR and `n_tr` TR labelled
+    /// voxels: `(weight_ntr, weight_tr)`, with the NTR weight raised to
+    /// `s / (1 − s) · weight_tr · n_tr / n_ntr` where that is larger (`s` =
+    /// [`min_ntr_share`](Self::min_ntr_share)), so NTR holds at least the share `s` of the
+    /// summed weights.
+    ///
+    /// # Examples
+    /// ```
+    /// use trav_net::TrainConfig;
+    /// let c = TrainConfig { min_ntr_share: 0.2, ..TrainConfig::default() };
+    /// // 100 NTR, 10 000 TR: 2·100 = 200 against 0.5·10 000 = 5000 is a share of 3.8 %.
+    /// let (ntr, tr) = c.class_weights(100, 10_000);
+    /// assert_eq!(tr, 0.5);
+    /// let share = ntr * 100.0 / (ntr * 100.0 + tr * 10_000.0);
+    /// assert!((share - 0.2).abs() < 1e-6);
+    /// // Balanced enough already: the fixed weights.
+    /// assert_eq!(c.class_weights(5_000, 10_000), (2.0, 0.5));
+    /// ```
+    pub fn class_weights(&self, n_ntr: usize, n_tr: usize) -> (f32, f32) {
+        let s = f64::from(self.min_ntr_share);
+        if s <= 0.0 || n_ntr == 0 || n_tr == 0 {
+            return (self.weight_ntr, self.weight_tr);
+        }
+        let needed = s / (1.0 - s) * f64::from(self.weight_tr) * n_tr as f64 / n_ntr as f64;
+        (self.weight_ntr.max(needed as f32), self.weight_tr)
     }
 }
 
@@ -174,6 +213,8 @@ pub struct Trainer {
     epochs_done: usize,
     steps_done: usize,
     last_loss: f64,
+    /// `(ntr, tr)` loss weights: the config's, rebalanced by every [`Trainer::fit`].
+    class_weights: (f32, f32),
 }
 
 impl std::fmt::Debug for Trainer {
@@ -211,7 +252,9 @@ impl Trainer {
         let net = net.to_device(&device).train();
         let optim = adam(&config);
         let rng = ChaCha8Rng::seed_from_u64(config.seed);
+        let class_weights = (config.weight_ntr, config.weight_tr);
         Ok(Self {
+            class_weights,
             net: Some(net),
             ema: None,
             optim,
@@ -234,6 +277,12 @@ impl Trainer {
     /// Training configuration.
     pub fn config(&self) -> &TrainConfig {
         &self.config
+    }
+
+    /// The `(ntr, tr)` loss weights of the next steps: the config's until the first
+    /// [`fit`](Self::fit), then [`TrainConfig::class_weights`] of the last fit's samples.
+    pub fn class_weights(&self) -> (f32, f32) {
+        self.class_weights
     }
 
     /// Forgets the Adam moments (a fresh optimiser).
@@ -273,8 +322,8 @@ impl Trainer {
             logits,
             &batch.labels,
             &batch.mask,
-            self.config.weight_ntr,
-            self.config.weight_tr,
+            self.class_weights.0,
+            self.class_weights.1,
         ) else {
             self.net = Some(net);
             return Ok(None);
@@ -347,7 +396,8 @@ impl Trainer {
 
     /// Trains up to `max_epochs` epochs with early stopping (patience from the config) or until
     /// `deadline`. Each epoch visits the `priority` samples first (shuffled), then the others
-    /// (shuffled), in mini-batches of `batch_size`.
+    /// (shuffled), in mini-batches of `batch_size`. The class weights of the loss come from
+    /// the labels of `samples` ([`TrainConfig::class_weights`]).
     ///
     /// # Errors
     /// [`TravNetError::Empty`] without samples; sample validation errors.
@@ -372,6 +422,17 @@ impl Trainer {
             timed_out: false,
             seconds: 0.0,
         };
+        let (mut n_ntr, mut n_tr) = (0, 0);
+        for s in samples {
+            for (l, m) in s.labels.iter().zip(&s.mask) {
+                match (*m, *l >= 0.5) {
+                    (true, true) => n_tr += 1,
+                    (true, false) => n_ntr += 1,
+                    (false, _) => {}
+                }
+            }
+        }
+        self.class_weights = self.config.class_weights(n_ntr, n_tr);
         let mut best = f64::INFINITY;
         let mut bad = 0;
         'epochs: for _ in 0..max_epochs {

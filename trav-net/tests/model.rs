@@ -434,3 +434,46 @@ fn ema_and_swa_together_are_rejected() {
     };
     assert!(swa.validate().is_ok());
 }
+
+#[test]
+fn fit_rebalances_the_class_weights_of_a_rare_ntr_class() {
+    // Unlabel all but a few NTR voxels: NTR's share of the weighted loss falls below the
+    // bound, so `fit` raises the NTR weight to give it exactly that share.
+    let mut data: Vec<Sample> = (0..4).map(|i| synthetic_sample(i, 8)).collect();
+    let (mut kept, mut n_ntr, mut n_tr) = (0, 0usize, 0usize);
+    for s in &mut data {
+        for (l, m) in s.labels.iter().zip(s.mask.iter_mut()) {
+            if *m && *l < 0.5 {
+                kept += 1;
+                *m = kept % 20 == 0;
+            }
+            if *m {
+                if *l < 0.5 { n_ntr += 1 } else { n_tr += 1 }
+            }
+        }
+    }
+    assert!(n_ntr > 0 && n_tr > 10 * n_ntr, "{n_ntr} NTR, {n_tr} TR");
+    let refs: Vec<&Sample> = data.iter().collect();
+    let share = 0.3f32;
+    let cfg = TrainConfig {
+        min_ntr_share: share,
+        epochs: 1,
+        ..fast_train()
+    };
+    let mut t = twin_trainer(&refs, cfg.clone());
+    assert_eq!(t.class_weights(), (cfg.weight_ntr, cfg.weight_tr));
+    t.fit(&refs, &[], 1, cfg.lr, None).unwrap();
+    let (w_ntr, w_tr) = t.class_weights();
+    assert_eq!(w_tr, cfg.weight_tr);
+    let got =
+        w_ntr as f64 * n_ntr as f64 / (w_ntr as f64 * n_ntr as f64 + w_tr as f64 * n_tr as f64);
+    assert!((got - share as f64).abs() < 1e-5, "NTR share {got}");
+    // Without the bound the fixed weights stay.
+    let plain = TrainConfig {
+        epochs: 1,
+        ..fast_train()
+    };
+    let mut t = twin_trainer(&refs, plain.clone());
+    t.fit(&refs, &[], 1, plain.lr, None).unwrap();
+    assert_eq!(t.class_weights(), (plain.weight_ntr, plain.weight_tr));
+}

@@ -1,8 +1,8 @@
 use std::time::Duration;
 
 use trav_net::{
-    OnlineConfig, OnlineLearner, OnlineSample, Strategy, TrainConfig, TravModel, TravNetConfig,
-    TravNetError, default_cpu_device,
+    OnlineConfig, OnlineLearner, OnlineSample, StandardScaler, Strategy, TrainConfig, TravModel,
+    TravNetConfig, TravNetError, default_cpu_device,
 };
 
 use crate::common::synthetic_sample;
@@ -28,6 +28,7 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
             ..TrainConfig::default()
         },
         lr_warmup_steps: 0,
+        refit_base_scaler: false,
     }
 }
 
@@ -135,4 +136,37 @@ fn a_random_model_keeps_the_full_rate_until_its_warm_up_steps_are_done() {
     assert_eq!(run(0), vec![lr, ft, ft]);
     // One step of warm-up: done within the first cycle, so the second fine-tunes.
     assert_eq!(run(1), vec![lr, ft, ft]);
+}
+
+#[test]
+fn a_base_model_keeps_or_refits_its_scaler_as_configured() {
+    let device = default_cpu_device();
+    let cfg = config("bm1-ca1", 1);
+    // A base whose scaler is far from the data's.
+    let mut base = TravModel::untrained(cfg.net.clone(), names(), &device).unwrap();
+    base.scaler = StandardScaler {
+        mean: vec![5.0, -3.0],
+        std: vec![2.0, 0.5],
+    };
+    let data = submission(0..4, false);
+    let expected = StandardScaler::fit(data.iter().map(|s| &s.sample), 2).unwrap();
+    assert_ne!(expected, base.scaler);
+    for refit in [false, true] {
+        let cfg = OnlineConfig {
+            refit_base_scaler: refit,
+            ..cfg.clone()
+        };
+        let learner = OnlineLearner::spawn(cfg, names(), Some(base.clone()), &device).unwrap();
+        learner.submit(data.clone()).unwrap();
+        assert!(learner.wait_for_cycles(1, Duration::from_secs(60)));
+        assert!(learner.poll()[0].error.is_none());
+        let published = learner.latest().unwrap();
+        let scaler = &published.members[0].scaler;
+        if refit {
+            assert_eq!(scaler, &expected);
+        } else {
+            assert_eq!(scaler, &base.scaler);
+        }
+        learner.shutdown().unwrap();
+    }
 }

@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{
     ForestSimError, Result, check_non_negative, check_positive, check_range, check_unit,
 };
-use crate::robot::{Body, Planar};
+use crate::robot::{Block, Body, Planar};
 use crate::scene::Scene;
 
 /// A velocity command: forward speed (m/s, negative reverses) and turn rate (rad/s, CCW).
@@ -367,6 +367,36 @@ pub(crate) struct Operator {
     next_bump_at: f64,
 }
 
+/// Whether the body, driven straight from `from` towards `to` (facing `to`), is stopped by
+/// nothing but `target`: poses every 0.2 m are checked until the target blocks one or `to` is
+/// reached.
+fn clear_run(
+    scene: &Scene,
+    body: &Body,
+    from: (f64, f64),
+    to: (f64, f64),
+    target: Option<usize>,
+) -> bool {
+    let (dx, dy) = (to.0 - from.0, to.1 - from.1);
+    let len = dx.hypot(dy);
+    let yaw = dy.atan2(dx);
+    let steps = (len / 0.2).ceil() as usize;
+    for k in 1..=steps {
+        let f = (k as f64 * 0.2).min(len) / len.max(f64::MIN_POSITIVE);
+        let pose = Planar {
+            x: from.0 + f * dx,
+            y: from.1 + f * dy,
+            yaw,
+        };
+        match body.blocked(scene, &pose) {
+            None => {}
+            Some(Block::Object(id)) if Some(id) == target => return true,
+            Some(_) => return false,
+        }
+    }
+    target.is_none()
+}
+
 impl Operator {
     pub(crate) fn new(config: OperatorConfig, scene: &Scene) -> Self {
         let [x0, y0, x1, y1] = scene.bounds();
@@ -491,11 +521,64 @@ impl Operator {
         if candidates.is_empty() {
             return false;
         }
-        // Least bumped first, then random among equals.
-        let fewest = candidates.iter().map(|c| c.4).min().unwrap_or(0);
-        candidates.retain(|c| c.4 == fewest);
-        let (id, ox, oy, r, _) = candidates[rng.random_range(0..candidates.len())];
-        let used = self.bearings.get(&id).cloned().unwrap_or_default();
+        let found = if c.avoid_unplanned_contacts {
+            // The careful operator looks for a target it sees a clear way to: every
+            // candidate, least bumped first and random among equals, until one has a clear
+            // approach.
+            let mut order: Vec<(usize, u64, usize)> = candidates
+                .iter()
+                .enumerate()
+                .map(|(i, cand)| (cand.4, rng.random::<u64>(), i))
+                .collect();
+            order.sort_unstable();
+            order.into_iter().find_map(|(_, _, i)| {
+                let (id, ox, oy, r, _) = candidates[i];
+                self.approach(scene, body, s, (id, ox, oy, r), rng)
+                    .map(|a| (id, ox, oy, a))
+            })
+        } else {
+            // Least bumped first, then random among equals.
+            let fewest = candidates.iter().map(|c| c.4).min().unwrap_or(0);
+            candidates.retain(|c| c.4 == fewest);
+            let (id, ox, oy, r, _) = candidates[rng.random_range(0..candidates.len())];
+            self.approach(scene, body, s, (id, ox, oy, r), rng)
+                .map(|a| (id, ox, oy, a))
+        };
+        let Some((id, ox, oy, (ax, ay))) = found else {
+            return false;
+        };
+        let d = (ax - s.x).hypot(ay - s.y);
+        self.bearings
+            .entry(id)
+            .or_default()
+            .push((ay - oy).atan2(ax - ox));
+        self.mode = Mode::Goto {
+            x: ax,
+            y: ay,
+            bump: Some(id),
+            deadline: t + (2.0 * d / self.config.cruise_speed + 10.0).min(self.config.goal_timeout),
+        };
+        true
+    }
+
+    /// The approach point for bumping `target` (id, centre x, y, footprint radius): of 12
+    /// random bearings at `approach_distance` from its footprint, the free one farthest from
+    /// the bearings used before; the careful operator also needs a clear run from `s` to the
+    /// point and from the point into the target ([`clear_run`]).
+    fn approach(
+        &self,
+        scene: &Scene,
+        body: &Body,
+        s: &Planar,
+        (id, ox, oy, r): (usize, f64, f64, f64),
+        rng: &mut ChaCha8Rng,
+    ) -> Option<(f64, f64)> {
+        let c = &self.config;
+        let used = self
+            .bearings
+            .get(&id)
+            .map(Vec::as_slice)
+            .unwrap_or_default();
         let mut best: Option<(f64, f64, f64)> = None;
         for _ in 0..12 {
             let bearing = rng.random_range(0.0..TAU);
@@ -513,6 +596,12 @@ impl Operator {
             if body.blocked(scene, &facing).is_some() {
                 continue;
             }
+            if c.avoid_unplanned_contacts
+                && !(clear_run(scene, body, (s.x, s.y), (ax, ay), None)
+                    && clear_run(scene, body, (ax, ay), (ox, oy), Some(id)))
+            {
+                continue;
+            }
             let novelty = used
                 .iter()
                 .map(|u| wrap_angle(bearing - u).abs())
@@ -521,21 +610,7 @@ impl Operator {
                 best = Some((novelty, ax, ay));
             }
         }
-        let Some((_, ax, ay)) = best else {
-            return false;
-        };
-        let d = (ax - s.x).hypot(ay - s.y);
-        self.bearings
-            .entry(id)
-            .or_default()
-            .push((ay - oy).atan2(ax - ox));
-        self.mode = Mode::Goto {
-            x: ax,
-            y: ay,
-            bump: Some(id),
-            deadline: t + (2.0 * d / c.cruise_speed + 10.0).min(c.goal_timeout),
-        };
-        true
+        best.map(|(_, ax, ay)| (ax, ay))
     }
 
     pub(crate) fn command(

@@ -11,6 +11,11 @@ use crate::error::{Result, check_positive};
 use crate::geometry::to_pose;
 use crate::scene::{ObjectKind, Scene, Traversability};
 
+/// Edge of the footprint over which the ground's slope decides its class, metres: the
+/// default robot's length. A robot rests on the plane under its body, so roughness shorter
+/// than the footprint (a steep flank of a 0.3 m bump) does not stop it and is not NTR.
+pub const GROUND_FOOTPRINT_M: f64 = 1.0;
+
 /// What decided a labelled voxel's class: the ground surface or an object of some kind.
 ///
 /// For evaluation reports ("which kind of object does a model get wrong"); like the labels,
@@ -37,8 +42,9 @@ impl VoxelSource {
 ///
 /// A voxel is labelled when its cube intersects an object's shape or the ground surface passes
 /// through it. Where classes meet in one voxel NTR wins (a voxel that holds any part of a
-/// trunk stops the robot). Ground is NTR where it is steeper than the terrain's
-/// traversable slope. Keys iterate in [`VoxelKey`] order, so outputs are deterministic.
+/// trunk stops the robot). Ground is NTR where its slope over a robot-sized footprint
+/// ([`GROUND_FOOTPRINT_M`], [`Terrain::footprint_slope`](crate::Terrain::footprint_slope)) is
+/// steeper than the terrain's traversable slope. Keys iterate in [`VoxelKey`] order, so outputs are deterministic.
 ///
 /// For evaluation only: never feed these to training.
 #[derive(Clone, Debug, PartialEq)]
@@ -158,7 +164,7 @@ impl Scene {
                 ];
                 let lo = hs.iter().copied().fold(f64::INFINITY, f64::min);
                 let hi = hs.iter().copied().fold(f64::NEG_INFINITY, f64::max);
-                let label = if terrain.is_steep(xm, ym) {
+                let label = if terrain.is_steep_for(xm, ym, GROUND_FOOTPRINT_M) {
                     Traversability::NonTraversable
                 } else {
                     Traversability::Traversable

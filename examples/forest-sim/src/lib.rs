@@ -15,7 +15,7 @@ mod world;
 pub use driver::{OperatorConfig, PathFollowerConfig, PathStatus, VelocityCommand};
 pub use error::{ForestSimError, Result};
 pub use geometry::ObjectShape;
-pub use labels::{GroundTruth, VoxelSource};
+pub use labels::{GROUND_FOOTPRINT_M, GroundTruth, VoxelSource};
 pub use lidar::{
     Echo, HitTarget, IntensityConfig, LidarConfig, LidarPoint, RayReturns, Reflectivity, Sweep,
 };

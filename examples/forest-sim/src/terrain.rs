@@ -199,6 +199,43 @@ impl Terrain {
         self.slope(x, y) > self.max_slope
     }
 
+    /// Slope angle, radians, of the least-squares plane through the heights on a 3 × 3 grid
+    /// over the axis-aligned square of edge `side` centred at `(x, y)`: the slope a robot
+    /// body of that size rests at, which roughness shorter than the footprint does not tilt.
+    ///
+    /// # Examples
+    /// ```
+    /// use forest_sim::Terrain;
+    /// // h = 0.2 x: a plane has the same slope at every scale.
+    /// let t = Terrain::from_heights([0.0, 0.0], 0.5, 11, 11,
+    ///     (0..121).map(|k| 0.1 * (k % 11) as f64).collect(), 0.5).unwrap();
+    /// assert!((t.footprint_slope(2.5, 2.5, 0.7) - 0.2f64.atan()).abs() < 1e-9);
+    /// ```
+    pub fn footprint_slope(&self, x: f64, y: f64, side: f64) -> f64 {
+        let a = 0.5 * side;
+        let (mut su, mut sv) = (0.0, 0.0);
+        for du in [-a, 0.0, a] {
+            for dv in [-a, 0.0, a] {
+                let h = self.height(x + du, y + dv);
+                su += du * h;
+                sv += dv * h;
+            }
+        }
+        // Σu² = Σv² = 6 a² over the symmetric grid; the cross terms vanish.
+        let norm = 6.0 * a * a;
+        if norm > 0.0 {
+            (su / norm).hypot(sv / norm).atan()
+        } else {
+            self.slope(x, y)
+        }
+    }
+
+    /// Whether a body of footprint edge `side` at `(x, y)` rests on ground too steep to climb
+    /// ([`footprint_slope`](Self::footprint_slope) above the traversable slope).
+    pub fn is_steep_for(&self, x: f64, y: f64, side: f64) -> bool {
+        self.footprint_slope(x, y, side) > self.max_slope
+    }
+
     /// Whether `(x, y)` lies on the grid.
     pub fn contains_xy(&self, x: f64, y: f64) -> bool {
         let b = self.bounds();

@@ -138,6 +138,10 @@ pub struct WorldVariation {
     pub grass_height_scale: f64,
     /// Factor on the bush crown radius range.
     pub bush_radius_scale: f64,
+    /// Factor on the bush and hedge foliage density range
+    /// ([`PopulationConfig::bush_density`](crate::PopulationConfig::bush_density), capped at 1):
+    /// below 1 fewer crowns reach the NTR density, so the vegetation is more permeable.
+    pub bush_density_scale: f64,
     /// [`PopulationConfig::bush_column_fraction`](crate::PopulationConfig::bush_column_fraction).
     pub bush_column_fraction: f64,
     /// Hedges per 100 m² ([`PopulationConfig::hedges`](crate::PopulationConfig::hedges)),
@@ -176,6 +180,7 @@ impl Default for WorldVariation {
             rigid_density_scale: 1.0,
             grass_height_scale: 1.0,
             bush_radius_scale: 1.0,
+            bush_density_scale: 1.0,
             bush_column_fraction: 0.0,
             hedges: 0.0,
             bump_probability: operator.bump_probability,
@@ -204,6 +209,7 @@ struct Ranges {
     rigid: [f64; 2],
     grass_height: [f64; 2],
     bush_radius: [f64; 2],
+    bush_density: [f64; 2],
     bush_column: [f64; 2],
     hedges: [f64; 2],
     bump_probability: [f64; 2],
@@ -230,6 +236,7 @@ const VARIED: Ranges = Ranges {
     rigid: [0.7, 1.3],
     grass_height: [0.7, 1.5],
     bush_radius: [0.8, 1.25],
+    bush_density: [0.8, 1.1],
     bush_column: [0.0, 0.3],
     hedges: [0.0, 0.25],
     bump_probability: [0.6, 0.9],
@@ -248,7 +255,7 @@ const UNTUNED: Ranges = Ranges {
     noise_std: [0.035, 0.05],
     noise_per_m: [6e-4, 1.2e-3],
     dropout: [0.08, 0.15],
-    roughness_std: [0.035, 0.06],
+    roughness_std: [0.025, 0.04],
     roughness_wavelength: [0.25, 0.35],
     undulation: [1.7, 2.2],
     mounds: [1.6, 2.0],
@@ -256,6 +263,10 @@ const UNTUNED: Ranges = Ranges {
     rigid: [0.5, 0.65],
     grass_height: [1.7, 2.4],
     bush_radius: [1.3, 1.5],
+    // Today's foliage densities: a lower range puts most NTR crowns just above the NTR density,
+    // where no lidar feature tells them from the TR crowns just below it (a model trained on
+    // the ground truth itself scored MCC −0.03 on such a world).
+    bush_density: [1.0, 1.0],
     bush_column: [0.6, 1.0],
     hedges: [0.4, 0.7],
     bump_probability: [0.4, 0.6],
@@ -306,6 +317,7 @@ impl WorldVariation {
             rigid_density_scale: draw(r, ranges.rigid),
             grass_height_scale: draw(r, ranges.grass_height),
             bush_radius_scale: draw(r, ranges.bush_radius),
+            bush_density_scale: draw(r, ranges.bush_density),
             bush_column_fraction: draw(r, ranges.bush_column),
             hedges: draw(r, ranges.hedges),
             bump_probability: draw(r, ranges.bump_probability),
@@ -340,6 +352,7 @@ impl WorldVariation {
         *p = p.scaled(self.vegetation_density_scale, self.rigid_density_scale);
         p.grass_height = scale(p.grass_height, self.grass_height_scale);
         p.bush_radius = scale(p.bush_radius, self.bush_radius_scale);
+        p.bush_density = scale(p.bush_density, self.bush_density_scale).map(|d| d.min(1.0));
         p.bush_column_fraction = self.bush_column_fraction;
 
         let op = &mut config.operator;

@@ -75,6 +75,54 @@ fn steep_ground_is_ntr() {
 }
 
 #[test]
+fn footprint_slope_is_the_least_squares_plane_of_its_nine_heights() {
+    // An independent fit: nalgebra's SVD least squares of h = c + a·u + b·v over the 3 × 3
+    // grid, on a bumpy surface where the point slope varies.
+    let (nx, ny, cell) = (61, 61, 0.05);
+    let heights: Vec<f64> = (0..nx * ny)
+        .map(|k| {
+            let (x, y) = ((k % nx) as f64 * cell, (k / nx) as f64 * cell);
+            0.3 * x + 0.04 * (9.0 * x).sin() * (7.0 * y).cos() - 0.1 * y
+        })
+        .collect();
+    let t = Terrain::from_heights([0.0, 0.0], cell, nx, ny, heights, 0.5).unwrap();
+    for (x, y, side) in [(1.0, 1.2, 1.0), (1.7, 0.8, 0.7), (1.5, 1.5, 0.4)] {
+        let a = 0.5 * side;
+        let mut rows = Vec::new();
+        let mut rhs = Vec::new();
+        for du in [-a, 0.0, a] {
+            for dv in [-a, 0.0, a] {
+                rows.extend([1.0, du, dv]);
+                rhs.push(t.height(x + du, y + dv));
+            }
+        }
+        let m = nalgebra::DMatrix::from_row_slice(9, 3, &rows);
+        let b = nalgebra::DVector::from_vec(rhs);
+        let fit = m.svd(true, true).solve(&b, 1e-12).unwrap();
+        let expected = fit[1].hypot(fit[2]).atan();
+        assert!((t.footprint_slope(x, y, side) - expected).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn roughness_shorter_than_the_footprint_is_not_steep_ground() {
+    // Ripples of 0.2 m wavelength, 0.04 m amplitude on a 0.05 m grid: 0.04 / 0.05 between
+    // nodes, locally 39° (above the 30° limit), but a robot-sized footprint averages them out:
+    // every ground voxel is TR.
+    let (nx, ny, cell) = (81, 81, 0.05);
+    let heights: Vec<f64> = (0..nx * ny)
+        .map(|k| 0.04 * (std::f64::consts::TAU * (k % nx) as f64 * cell / 0.2).sin())
+        .collect();
+    let terrain =
+        Terrain::from_heights([-2.0, -2.0], cell, nx, ny, heights, 30f64.to_radians()).unwrap();
+    assert!((0..40).any(|i| terrain.is_steep(-2.0 + i as f64 * 0.05, 0.0)));
+    let s = Scene::from_parts(terrain, vec![], [0.0, 0.0, 0.0]).unwrap();
+    let truth = s.ground_truth(0.1).unwrap();
+    assert!(!truth.is_empty());
+    assert!(truth.iter().all(|(_, l)| *l == Traversability::Traversable));
+}
+
+#[test]
 fn generated_scene_labels_follow_its_objects() {
     let mut config = SceneConfig::preset(ScenePreset::Dense, 21);
     config.size = [14.0, 14.0];

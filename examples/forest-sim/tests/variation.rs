@@ -580,3 +580,75 @@ fn families_parse_and_round_trip() {
     let back: SimConfig = toml::from_str(&toml::to_string(&c).unwrap()).unwrap();
     assert_eq!(back, c);
 }
+
+#[test]
+fn bush_density_scale_makes_fewer_crowns_ntr() {
+    // Foliage density is uniform in `bush_density`; a crown is NTR at `bush_ntr_density` or
+    // denser, so the NTR fraction is (hi − t) / (hi − lo) of the scaled range.
+    let base = PopulationConfig::preset(ScenePreset::Dense);
+    let ntr_fraction = |scale: f64| {
+        let mut v = WorldVariation::default();
+        v.bush_density_scale = scale;
+        let mut config = SimConfig::new(ScenePreset::Dense, 3, 0.1);
+        config.scene.size = [40.0, 40.0];
+        v.apply(&mut config);
+        let p = &config.scene.population;
+        let [lo, hi] = p.bush_density;
+        assert!((lo - base.bush_density[0] * scale).abs() < 1e-12);
+        assert!((hi - (base.bush_density[1] * scale).min(1.0)).abs() < 1e-12);
+        let expected = ((hi - p.bush_ntr_density) / (hi - lo)).clamp(0.0, 1.0);
+        let scene = Scene::generate(&config.scene).unwrap();
+        let bushes: Vec<_> = scene
+            .objects()
+            .iter()
+            .filter(|o| o.kind == ObjectKind::Bush)
+            .collect();
+        let ntr = bushes.iter().filter(|o| o.blocks_robot()).count() as f64;
+        (ntr / bushes.len() as f64, expected, bushes.len() as f64)
+    };
+    for scale in [1.0, 0.7, 0.55] {
+        let (fraction, expected, n) = ntr_fraction(scale);
+        // The start clearance drops a few NTR crowns; allow 4 binomial standard errors.
+        let se = (expected * (1.0 - expected) / n).sqrt().max(1.0 / n);
+        assert!(
+            fraction <= expected + 4.0 * se && fraction >= expected - 4.0 * se - 0.03,
+            "scale {scale}: NTR fraction {fraction} vs {expected} (n {n})"
+        );
+    }
+}
+
+#[test]
+fn the_careful_operator_bumps_a_handful_of_times_in_untuned_worlds() {
+    // 8 minutes in the untuned family's dense forest: a handful of deliberate contacts, all
+    // against rigid objects (the operator picks targets it sees a clear way to).
+    let mut total = 0;
+    for seed in 0..3 {
+        let mut config =
+            SimConfig::new(ScenePreset::Dense, seed, 8.0).with_world(WorldFamily::Untuned, seed);
+        config.lidar.columns = 1;
+        config.lidar.beams = 1;
+        let mut sim = Simulator::new(config).unwrap();
+        let scene = sim.scene().clone();
+        let (mut episodes, mut was) = (0, false);
+        for _ in 0..4800 {
+            let pose = sim.step().pose;
+            let now = pose.collision == CollisionState::Collision;
+            if now {
+                assert!(
+                    pose.contacts
+                        .iter()
+                        .all(|&id| scene.objects()[id].extinction.is_none()),
+                    "seed {seed}: a contact with a non-rigid object"
+                );
+                episodes += usize::from(!was);
+            }
+            was = now;
+        }
+        assert!(
+            (2..=12).contains(&episodes),
+            "seed {seed}: {episodes} bumps"
+        );
+        total += episodes;
+    }
+    assert!(total >= 8, "{total} bumps in three 8-minute runs");
+}

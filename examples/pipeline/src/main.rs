@@ -31,6 +31,9 @@ enum Command {
     Map(cmd::map::MapArgs),
     /// Train a model offline from labelled voxel CSVs.
     Train(cmd::learn::TrainArgs),
+    /// Train a base model for `run --base-model` on simulated worlds of the `varied` family
+    /// (simulate, map with ground-truth labels, train: one command).
+    BaseModel(cmd::base_model::BaseModelArgs),
     /// Score a model on a labelled voxel CSV; prints JSON {mcc, f1, n}.
     Eval(cmd::learn::EvalArgs),
     /// p(TR) of every voxel of a map (voxel CSV or recording) from a model: a TE cloud.
@@ -47,7 +50,7 @@ enum BenchCommand {
     /// Integrate every sweep of a recording into one map and time the integration only.
     Map(cmd::map::BenchMapArgs),
     /// Time one submanifold 3×3×3 convolution, forward and forward + backward.
-    Conv(cmd::learn::BenchConvArgs),
+    Conv(cmd::bench_conv::BenchConvArgs),
     /// The four online strategies (bm0/bm1 × ca0/ca1) on the same data over several seeds:
     /// the held-out MCC table (mean ± std), `OUT/strategies.json`.
     Strategies(Box<cmd::strategies::StrategiesArgs>),
@@ -93,11 +96,12 @@ fn run(cli: Cli) -> Result<()> {
         Command::Simulate(a) => cmd::simulate::cmd_simulate(&a),
         Command::Map(a) => cmd::map::cmd_map(&a),
         Command::Train(a) => cmd::learn::cmd_train(&a),
+        Command::BaseModel(a) => cmd::base_model::cmd_base_model(&a),
         Command::Eval(a) => cmd::learn::cmd_eval(&a),
         Command::Predict(a) => cmd::predict::cmd_predict(&a),
         Command::Costmap(a) => cmd::costmap::cmd_costmap(&a),
         Command::Bench(BenchCommand::Map(a)) => cmd::map::cmd_bench_map(&a),
-        Command::Bench(BenchCommand::Conv(a)) => cmd::learn::cmd_bench_conv(&a),
+        Command::Bench(BenchCommand::Conv(a)) => cmd::bench_conv::cmd_bench_conv(&a),
         Command::Bench(BenchCommand::Strategies(a)) => cmd::strategies::cmd_strategies(&a),
     }
 }

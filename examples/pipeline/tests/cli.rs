@@ -798,7 +798,10 @@ fn bad_commands_are_one_line_exit_2() {
         "te.csv",
     );
     assert_fails_with(&["bench", "conv", "--case", "cube"], "cube");
-    assert_fails_with(&["bench", "conv", "--case", "dense", "--n", "0"], "needs n");
+    assert_fails_with(
+        &["bench", "conv", "--case", "dense", "--n", "0"],
+        "must be positive",
+    );
 }
 
 #[test]
@@ -1018,4 +1021,91 @@ fn bench_strategies_runs_the_four_strategies_on_the_same_data() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--base-model"));
+}
+
+#[test]
+fn base_model_simulates_maps_and_trains_in_one_command() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let c = cfg.to_str().unwrap();
+    let out = dir.path().join("base");
+    run_ok(&[
+        "base-model",
+        "--worlds",
+        "2",
+        "--minutes",
+        "0.2",
+        "--epochs",
+        "2",
+        "--base-width",
+        "4",
+        "--config",
+        c,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(out.join("model/checkpoint.json").exists());
+    let v = read_json(&out.join("base_model.json"));
+    let worlds = v["worlds"].as_array().unwrap();
+    assert_eq!(worlds.len(), 2);
+    for (w, (scene, seed)) in worlds.iter().zip([("dense", 101), ("sparse", 102)]) {
+        assert_eq!(w["scene"], scene);
+        assert_eq!(w["seed"], seed);
+        assert_eq!(w["world"], "varied");
+        assert_eq!(w["world_seed"], seed - 100);
+    }
+    assert!(!out.join("data/world_0").exists(), "recordings are removed");
+    // The same world through `simulate` (drift off) and `map --labels` gives the same CSV.
+    let nodrift = dir.path().join("nodrift.toml");
+    std::fs::write(&nodrift, TINY.replace("[sim]\n", "[sim]\ndrift = false\n")).unwrap();
+    let rec = dir.path().join("rec");
+    run_ok(&[
+        "simulate",
+        "--scene",
+        "dense",
+        "--seed",
+        "101",
+        "--minutes",
+        "0.2",
+        "--world",
+        "varied",
+        "--world-seed",
+        "1",
+        "--config",
+        nodrift.to_str().unwrap(),
+        "--out",
+        rec.to_str().unwrap(),
+    ]);
+    let csv = dir.path().join("world_0.csv");
+    run_ok(&[
+        "map",
+        "--recording",
+        rec.to_str().unwrap(),
+        "--labels",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(
+        std::fs::read_to_string(&csv).unwrap(),
+        std::fs::read_to_string(out.join("data/world_0.csv")).unwrap()
+    );
+    assert_eq!(
+        worlds[0]["labelled_voxels"].as_u64().unwrap() as usize,
+        std::fs::read_to_string(&csv).unwrap().lines().count() - 1
+    );
+    // The model scores a labelled CSV and starts a run as its base.
+    let e = run_ok(&[
+        "eval",
+        "--model",
+        out.join("model").to_str().unwrap(),
+        "--data",
+        csv.to_str().unwrap(),
+    ]);
+    assert!(e.contains("\"mcc\""), "{e}");
+    assert_fails_with(&["base-model", "--worlds", "0", "--out", "x"], "--worlds 0");
+    assert_fails_with(
+        &["base-model", "--world", "untuned", "--out", "x"],
+        "held out",
+    );
 }

@@ -1,13 +1,11 @@
-//! `train`, `eval` and `bench conv`: the network offline.
+//! `train` and `eval`: the network offline.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
 use serde::Serialize;
-use trav_net::{
-    BenchCase, Ensemble, TrainConfig, TravNetConfig, default_cpu_device, train_offline,
-};
+use trav_net::{Ensemble, TrainConfig, TravNetConfig, default_cpu_device, train_offline};
 use voxmap::FeatureSet;
 
 use trav_pipeline::data::{
@@ -44,25 +42,66 @@ pub struct TrainArgs {
     out: PathBuf,
 }
 
-#[derive(Serialize)]
-struct TrainSummary {
-    files: usize,
-    cubes: usize,
-    voxels: usize,
-    labelled: usize,
-    epochs: usize,
-    final_loss: f64,
-    seconds: f64,
+/// What [`train_model`] did (printed by `train` as JSON).
+#[derive(Clone, Debug, Serialize)]
+pub struct TrainSummary {
+    /// CSV files read.
+    pub files: usize,
+    /// Training cubes.
+    pub cubes: usize,
+    /// Voxels in the cubes.
+    pub voxels: usize,
+    /// Labelled voxels in the cubes.
+    pub labelled: usize,
+    /// Epochs trained.
+    pub epochs: usize,
+    /// Training loss of the last epoch.
+    pub final_loss: f64,
+    /// Training time, seconds.
+    pub seconds: f64,
 }
 
 /// Runs `train`.
 pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     let set =
         FeatureSet::parse(&a.features).with_context(|| format!("--features {}", a.features))?;
-    let files = read_labelled_csvs(&a.data, &set, a.resolution)?;
+    let summary = train_model(
+        &a.data,
+        &set,
+        a.epochs,
+        a.base_width,
+        a.levels,
+        a.resolution,
+        &a.out,
+    )?;
+    eprintln!(
+        "{}: trained; {}",
+        a.out.display(),
+        serde_json::to_string(&summary)?
+    );
+    Ok(())
+}
+
+/// Trains a UNet of base width `base_width` and `levels` levels on the labelled voxel CSVs
+/// (files or directories of them) `data` with the features `set`, up to `epochs` epochs
+/// (early stop on the training loss), and saves it to `out`.
+///
+/// # Errors
+/// Unreadable or malformed CSVs, no training cube, an invalid network shape, an unwritable
+/// `out`.
+pub fn train_model(
+    data: &[PathBuf],
+    set: &FeatureSet,
+    epochs: usize,
+    base_width: usize,
+    levels: usize,
+    resolution: f64,
+    out: &Path,
+) -> Result<TrainSummary> {
+    let files = read_labelled_csvs(data, set, resolution)?;
     let mut samples = Vec::new();
     for (path, voxels) in &files {
-        let s = tile(voxels, &set, CUBE_VOXELS, MIN_TRAIN_CUBE_VOXELS, true);
+        let s = tile(voxels, set, CUBE_VOXELS, MIN_TRAIN_CUBE_VOXELS, true);
         if s.is_empty() {
             eprintln!(
                 "warning: {}: no cube of {CUBE_VOXELS} voxels holds {MIN_TRAIN_CUBE_VOXELS} voxels and a label",
@@ -74,21 +113,21 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
     if samples.is_empty() {
         bail!(
             "{}: no training cube (each needs {MIN_TRAIN_CUBE_VOXELS} voxels and a label)",
-            a.data[0].display()
+            data[0].display()
         );
     }
     let net = TravNetConfig::offline(set.len())
-        .with_base_width(a.base_width)
-        .with_levels(a.levels);
+        .with_base_width(base_width)
+        .with_levels(levels);
     net.validate().context("--base-width / --levels")?;
     let train = TrainConfig {
-        epochs: a.epochs,
+        epochs,
         ..TrainConfig::default()
     };
     let device = default_cpu_device();
-    let (model, fit) = train_offline(&samples, feature_names(&set), &net, &train, &device)?;
-    model.save(&a.out)?;
-    let summary = TrainSummary {
+    let (model, fit) = train_offline(&samples, feature_names(set), &net, &train, &device)?;
+    model.save(out)?;
+    Ok(TrainSummary {
         files: files.len(),
         cubes: samples.len(),
         voxels: samples.iter().map(|s| s.len()).sum(),
@@ -96,13 +135,7 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
         epochs: fit.epoch_losses.len(),
         final_loss: fit.epoch_losses.last().copied().unwrap_or(f64::NAN),
         seconds: fit.seconds,
-    };
-    eprintln!(
-        "{}: trained; {}",
-        a.out.display(),
-        serde_json::to_string(&summary)?
-    );
-    Ok(())
+    })
 }
 
 /// `eval`.
@@ -149,39 +182,5 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
             n: s.n
         })?
     );
-    Ok(())
-}
-
-/// `bench conv`.
-#[derive(Args, Debug)]
-pub struct BenchConvArgs {
-    /// Coordinates: `plane` (a 2.5D surface) or `dense` (a cube).
-    #[arg(long, value_parser = parse_case)]
-    case: BenchCase,
-    /// Active sites.
-    #[arg(long, default_value_t = 20000)]
-    n: usize,
-    /// Input channels.
-    #[arg(long, default_value_t = 16)]
-    cin: usize,
-    /// Output channels.
-    #[arg(long, default_value_t = 32)]
-    cout: usize,
-    /// Threads of the fast path (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-}
-
-fn parse_case(s: &str) -> std::result::Result<BenchCase, String> {
-    s.parse::<BenchCase>().map_err(|e| e.to_string())
-}
-
-/// Runs `bench conv`.
-pub fn cmd_bench_conv(a: &BenchConvArgs) -> Result<()> {
-    let threads = a
-        .threads
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let report = trav_net::bench_conv(a.case, a.n, a.cin, a.cout, threads)?;
-    println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

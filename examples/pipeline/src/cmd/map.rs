@@ -1,6 +1,6 @@
 //! `map` and `bench map`: a whole recording into one map.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -74,13 +74,42 @@ pub fn map_config(
 
 /// Runs `map`.
 pub fn cmd_map(a: &MapArgs) -> Result<()> {
-    let rec = Recording::open(&a.recording)?;
-    let mut map = VoxelMap::new(map_config(
-        a.max_range,
-        a.resolution,
-        LayerConfig::all(),
-        0,
-    )?)?;
+    let summary = map_to_csv(&a.recording, &a.out, a.max_range, a.resolution, a.labels)?;
+    eprintln!(
+        "{}: {} voxels from {} scans ({} bad points skipped)",
+        a.out.display(),
+        summary.voxels,
+        summary.scans,
+        summary.skipped
+    );
+    Ok(())
+}
+
+/// What [`map_to_csv`] wrote.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MapSummary {
+    /// Voxels written.
+    pub voxels: usize,
+    /// Scans integrated.
+    pub scans: usize,
+    /// Bad points skipped (non-finite, outside the trajectory).
+    pub skipped: usize,
+}
+
+/// Maps the whole recording `dir` (every layer) and writes every voxel's features to the CSV
+/// `out`; with `labels`, only the voxels of the recording's `labels.csv`, with their labels.
+///
+/// # Errors
+/// An unreadable recording, `labels` without a `labels.csv`, an unwritable `out`.
+pub fn map_to_csv(
+    dir: &Path,
+    out: &Path,
+    max_range: f64,
+    resolution: f64,
+    labels: bool,
+) -> Result<MapSummary> {
+    let rec = Recording::open(dir)?;
+    let mut map = VoxelMap::new(map_config(max_range, resolution, LayerConfig::all(), 0)?)?;
     let mut skipped = 0;
     for i in 0..rec.scans.len() {
         let sweep = rec.sweep(i)?;
@@ -89,7 +118,7 @@ pub fn cmd_map(a: &MapArgs) -> Result<()> {
     }
     let mut voxels = map.voxels();
     let set = FeatureSet::new(FeatureName::ALL.to_vec());
-    let labels = if a.labels {
+    let labels = if labels {
         let path = rec.dir.join("labels.csv");
         if !path.exists() {
             bail!(
@@ -97,7 +126,7 @@ pub fn cmd_map(a: &MapArgs) -> Result<()> {
                 path.display()
             );
         }
-        let gt = read_labels(&path, a.resolution)?;
+        let gt = read_labels(&path, resolution)?;
         voxels.retain(|(k, _)| gt.contains_key(k));
         Some(
             voxels
@@ -112,15 +141,12 @@ pub fn cmd_map(a: &MapArgs) -> Result<()> {
     } else {
         None
     };
-    voxmap::write_voxel_csv(&a.out, a.resolution, &voxels, &set, labels.as_deref())?;
-    eprintln!(
-        "{}: {} voxels from {} scans ({} bad points skipped)",
-        a.out.display(),
-        voxels.len(),
-        rec.scans.len(),
-        skipped
-    );
-    Ok(())
+    voxmap::write_voxel_csv(out, resolution, &voxels, &set, labels.as_deref())?;
+    Ok(MapSummary {
+        voxels: voxels.len(),
+        scans: rec.scans.len(),
+        skipped,
+    })
 }
 
 #[derive(Serialize)]
