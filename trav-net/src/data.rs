@@ -176,7 +176,7 @@ impl StandardScaler {
     }
 }
 
-/// Augmentations of DESIGN.md §4 (each applied independently per sample).
+/// The paper's augmentations (each applied independently per sample).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct AugmentConfig {

@@ -112,11 +112,11 @@ pub struct OnlineConfig {
     pub train: TrainConfig,
     /// A randomly initialised model (`bm0-*`) trains at `train.lr` until it has taken this many
     /// optimiser steps, and only then do its continuing cycles switch to `train.fine_tune_lr`
-    /// (decided per cycle). `0`: every continuing cycle fine-tunes (DESIGN.md §4). Base models
+    /// (decided per cycle). `0`: every continuing cycle fine-tunes (the paper's schedule). Base models
     /// always fine-tune.
     pub lr_warmup_steps: usize,
     /// A base model (`bm1-*`) starts from its own weights but with its input scaler refitted
-    /// on the new world's samples of that cycle (not in DESIGN.md; `false`: the base's scaler,
+    /// on the new world's samples of that cycle (not in the paper; `false`: the base's scaler,
     /// as the paper). Another lidar's intensity calibration, noise or mount shifts every
     /// feature's distribution; re-standardising the inputs on the robot's own data maps them
     /// back to the ranges the base network learned (the input-side analogue of adaptive batch

@@ -16,7 +16,7 @@ use crate::metrics::{Scores, kfold_indices};
 use crate::model::{ModelMetadata, TravModel};
 use crate::unet::{SparseLevels, TravNetConfig, TravUNet};
 
-/// Training hyper-parameters (DESIGN.md §4 defaults).
+/// Training hyper-parameters (the paper's values; docs/ARCHITECTURE.md, "Defaults").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default)]
 pub struct TrainConfig {
@@ -36,7 +36,7 @@ pub struct TrainConfig {
     pub weight_ntr: f32,
     /// Class weight of TR voxels (label 1).
     pub weight_tr: f32,
-    /// Lower bound of the NTR class's share of the loss, in `[0, 1)` (not in DESIGN.md; `0`:
+    /// Lower bound of the NTR class's share of the loss, in `[0, 1)` (not in the paper; `0`:
     /// off, the fixed weights). When the labelled voxels of the training set, weighted by
     /// `weight_ntr` and `weight_tr`, give NTR a smaller share than this, [`Trainer::fit`]
     /// raises the NTR weight until they give exactly this share (see
@@ -50,7 +50,7 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Decision threshold on p(TR) for metrics.
     pub threshold: f32,
-    /// Exponential moving average of the weights (Polyak averaging; not in DESIGN.md): with a
+    /// Exponential moving average of the weights (Polyak averaging; not in the paper): with a
     /// decay `d` in `(0, 1)` the trainer keeps `ema ← k·ema + (1 − k)·w` after every optimiser
     /// step, `k = min(d, (1 + n) / (10 + n))` after `n` steps (so early steps are not tied to
     /// the initial weights), and [`Trainer::model`] publishes the averaged weights (batch-norm
@@ -58,7 +58,7 @@ pub struct TrainConfig {
     /// off, the raw weights are published.
     #[serde(default)]
     pub ema_decay: f64,
-    /// Stochastic weight averaging (Izmailov et al. 2018; not in DESIGN.md): with `Some(s)`
+    /// Stochastic weight averaging (Izmailov et al. 2018; not in the paper): with `Some(s)`
     /// the published weights are the plain mean of the raw weights after every optimiser step
     /// from step `s + 1` on (before that, the raw weights). Unlike [`Self::ema_decay`], whose
     /// horizon is about `n / 9` steps after `n` steps, the mean spans the whole phase, e.g. all

@@ -81,7 +81,7 @@ fn learner_runs_cycles_merges_and_publishes_an_ensemble() {
     let r = learner.poll();
     let last = r.last().unwrap();
     assert_eq!((last.samples, last.new_or_changed), (7, 2));
-    // Without a warm-up, a continuing cycle fine-tunes (DESIGN.md §4).
+    // Without a warm-up, a continuing cycle fine-tunes (the paper's schedule).
     assert_eq!(last.lr, TrainConfig::default().fine_tune_lr);
     // Bad input is rejected at submit time.
     let mut bad = submission(9..10, true);

@@ -99,6 +99,10 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
     let data = a.out.join("data");
     std::fs::create_dir_all(&data).with_context(|| data.display().to_string())?;
     let mut worlds = Vec::with_capacity(a.worlds);
+    // The labels' voxel size, the map's and the training cubes': the simulator's.
+    let resolution = config
+        .training_sim(PRESETS[0], SCENE_SEED_BASE, a.minutes)
+        .label_resolution;
     for i in 0..a.worlds {
         let scene = PRESETS[i % PRESETS.len()];
         let seed = SCENE_SEED_BASE + i as u64 + 1;
@@ -108,7 +112,7 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
         let csv = data.join(format!("world_{i}.csv"));
         let rec = trav_pipeline::recording::write_simulation(&sim, &dir)
             .with_context(|| dir.display().to_string())?;
-        let mapped = map_to_csv(&dir, &csv, 10.0, sim.label_resolution, true)
+        let mapped = map_to_csv(&dir, &csv, 10.0, resolution, true)
             .with_context(|| csv.display().to_string())?;
         if !a.keep_recordings {
             std::fs::remove_dir_all(&dir).with_context(|| dir.display().to_string())?;
@@ -134,7 +138,7 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
     }
     let csvs: Vec<PathBuf> = worlds.iter().map(|w| w.csv.clone()).collect();
     let model = a.out.join("model");
-    let train = train_model(&csvs, &set, a.epochs, a.base_width, 4, 0.1, &model)?;
+    let train = train_model(&csvs, &set, a.epochs, a.base_width, 4, resolution, &model)?;
     let provenance = Provenance {
         command: std::env::args().collect::<Vec<_>>().join(" "),
         worlds: &worlds,
