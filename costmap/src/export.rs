@@ -72,10 +72,33 @@ fn lerp(a: [u8; 3], b: [u8; 3], t: f32) -> [u8; 3] {
     out
 }
 
+/// Writes `bytes` to `path` atomically and durably: to a temporary file beside it, synced,
+/// renamed over `path`, the directory synced. A failure leaves the previous `path` as it was.
 fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
-    std::fs::write(path, bytes).map_err(|source| CostmapError::Io {
-        path: path.to_path_buf(),
-        source,
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        std::io::Write::write_all(&mut f, bytes)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
+            && let Ok(d) = std::fs::File::open(dir)
+        {
+            d.sync_all()?;
+        }
+        Ok(())
+    };
+    write().map_err(|source| {
+        let _ = std::fs::remove_file(&tmp);
+        CostmapError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     })
 }
 
@@ -408,7 +431,9 @@ impl Costmap {
 
     /// Writes `costmap.png` (coloured), the map_server image ([`Costmap::map_image_file_name`]:
     /// `costmap.pgm`, or `costmap_scale.png` in scale mode), `costmap.yaml` (naming that image)
-    /// and `costmap.npy` into `dir`, creating it if needed.
+    /// and `costmap.npy` into `dir`, creating it if needed. Each file is written atomically
+    /// (a temporary file renamed over it, synced): a crash or a failed write leaves every file
+    /// its previous complete version or its new one.
     ///
     /// # Errors
     /// [`CostmapError::Io`] naming the path that failed, [`CostmapError::Png`].

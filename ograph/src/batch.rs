@@ -205,6 +205,37 @@ impl SnapshotBuffer {
         })
     }
 
+    /// An empty buffer that continues one emptied by [`take_batch`](Self::take_batch): with
+    /// its newest snapshot time and batch end ([`times`](Self::times)), the next snapshot is
+    /// due when it would have been and nothing older is accepted, so a session resumed right
+    /// after a graph cycle snapshots as one that never stopped.
+    ///
+    /// # Errors
+    /// As [`OGraphConfig::validate`]; [`OGraphError::NonFinite`] for a non-finite time.
+    pub fn resume(
+        config: OGraphConfig,
+        last_snapshot: Option<f64>,
+        last_batch_end: Option<f64>,
+    ) -> Result<Self> {
+        let mut buffer = Self::new(config)?;
+        for t in [last_snapshot, last_batch_end].into_iter().flatten() {
+            if !t.is_finite() {
+                return Err(OGraphError::NonFinite {
+                    what: "resumed snapshot buffer",
+                    time: t,
+                });
+            }
+        }
+        buffer.last_snapshot = last_snapshot;
+        buffer.last_batch_end = last_batch_end;
+        Ok(buffer)
+    }
+
+    /// The newest snapshot's time and the last batch end: `(last_snapshot, last_batch_end)`.
+    pub fn times(&self) -> (Option<f64>, Option<f64>) {
+        (self.last_snapshot, self.last_batch_end)
+    }
+
     /// Whether a snapshot is due at `time` (none yet, or `snapshot_interval_s` since the last).
     pub fn is_due(&self, time: f64) -> bool {
         self.last_snapshot

@@ -152,8 +152,9 @@ impl OGraph {
         )
     }
 
-    /// Saves the whole graph to `path`: written to a temporary file beside it, synced, then
-    /// renamed over `path`, so a crash mid-save leaves the previous file intact.
+    /// Saves the whole graph to `path`: written to a temporary file beside it, synced, renamed
+    /// over `path`, and the directory synced, so a crash mid-save leaves the previous file
+    /// intact and a completed save survives a power loss.
     ///
     /// # Errors
     /// [`OGraphError::Io`] if writing fails.
@@ -164,7 +165,15 @@ impl OGraph {
             let mut f = std::fs::File::create(&tmp)?;
             f.write_all(&bytes)?;
             f.sync_all()?;
-            std::fs::rename(&tmp, path)
+            drop(f);
+            std::fs::rename(&tmp, path)?;
+            // The rename itself is durable once the directory is synced.
+            if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
+                && let Ok(d) = std::fs::File::open(dir)
+            {
+                d.sync_all()?;
+            }
+            Ok(())
         };
         write().map_err(|source| {
             let _ = std::fs::remove_file(&tmp);

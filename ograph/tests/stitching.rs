@@ -320,3 +320,46 @@ fn the_constructors_name_a_bad_config_field_and_its_value() {
         "{err:?}"
     );
 }
+
+#[test]
+fn a_resumed_buffer_snapshots_and_batches_as_the_one_it_continues() {
+    let config = OGraphConfig::default();
+    let a = VoxelKey::new(0, 0, 0);
+    let mut log = StateLog::new(ColMapConfig::default()).unwrap();
+    for i in 0..=20 {
+        let t = 0.1 * f64::from(i);
+        log.push(t, Isometry3::translation(0.0, 0.0, 0.0), false)
+            .unwrap();
+    }
+    let mut original = SnapshotBuffer::new(config.clone()).unwrap();
+    original
+        .push_snapshot(0.0, Point3::origin(), vec![(a, observed(a, 0.0))])
+        .unwrap();
+    original
+        .push_snapshot(1.0, Point3::origin(), vec![(a, observed(a, 1.0))])
+        .unwrap();
+    original.take_batch(&log, 1.5).unwrap();
+    let (last_snapshot, last_batch_end) = original.times();
+    assert_eq!((last_snapshot, last_batch_end), (Some(1.0), Some(1.5)));
+
+    let mut resumed =
+        SnapshotBuffer::resume(config.clone(), last_snapshot, last_batch_end).unwrap();
+    assert_eq!(resumed.times(), original.times());
+    for t in [1.2, 1.9, 2.0, 2.5] {
+        assert_eq!(resumed.is_due(t), original.is_due(t), "t = {t}");
+    }
+    // Nothing older than the last batch end is accepted, as by the original.
+    assert!(matches!(
+        resumed.push_snapshot(1.4, Point3::origin(), vec![]),
+        Err(OGraphError::OutOfOrder { .. })
+    ));
+    // The next window's batch holds the same poses (those after the last batch end).
+    for b in [&mut original, &mut resumed] {
+        b.push_snapshot(2.0, Point3::origin(), vec![(a, observed(a, 2.0))])
+            .unwrap();
+    }
+    let x = original.take_batch(&log, 2.0).unwrap();
+    let y = resumed.take_batch(&log, 2.0).unwrap();
+    assert_eq!(format!("{x:?}"), format!("{y:?}"));
+    assert!(SnapshotBuffer::resume(config, Some(f64::NAN), None).is_err());
+}

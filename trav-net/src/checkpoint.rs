@@ -16,8 +16,9 @@
 //!
 //! [`Ensemble::load`] reads either layout (a model directory loads as an ensemble of one).
 //!
-//! Saving writes a temporary sibling directory and renames it into place, so a reader never
-//! sees a half-written checkpoint.
+//! Saving writes a temporary sibling directory, syncs it, and renames it into place, so a
+//! reader never sees a half-written checkpoint; a save killed at any moment leaves the
+//! previous complete checkpoint or the new one (see [`recover_interrupted_save`]).
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -91,28 +92,8 @@ fn bad(path: &Path, reason: impl Into<String>) -> TravNetError {
     }
 }
 
-/// Writes a directory with `write` into a temporary sibling of `dir`, then renames it into
-/// place (replacing an existing `dir`), so a reader sees the old directory or the new one.
-/// Only an empty directory or a checkpoint is replaced: a file or a directory of anything
-/// else is an error, and stays as it was.
-fn save_atomically(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    if dir.exists() {
-        if !dir.is_dir() {
-            return Err(bad(
-                dir,
-                "is a file, not a checkpoint directory; nothing was written",
-            ));
-        }
-        let empty = fs::read_dir(dir).map_err(io(dir))?.next().is_none();
-        let checkpoint = dir.join(MANIFEST).is_file() || dir.join(ENSEMBLE_MANIFEST).is_file();
-        if !empty && !checkpoint {
-            return Err(bad(
-                dir,
-                "holds files but no checkpoint (checkpoint.json or ensemble.json): refusing to \
-                 replace it; choose a new or empty directory",
-            ));
-        }
-    }
+/// The parent directory and the directory name of a checkpoint path.
+fn parent_and_name(dir: &Path) -> Result<(PathBuf, String)> {
     let name = dir
         .file_name()
         .ok_or_else(|| bad(dir, "checkpoint path has no directory name"))?
@@ -122,6 +103,113 @@ fn save_atomically(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Resul
         Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
         _ => PathBuf::from("."),
     };
+    Ok((parent, name))
+}
+
+/// The siblings of `dir` an interrupted save leaves, whose names start with `.NAME.KIND-`
+/// (`KIND` `tmp`: a new version being written; `old`: the previous version moved aside).
+fn interrupted_siblings(dir: &Path, kind: &str) -> Vec<PathBuf> {
+    let Ok((parent, name)) = parent_and_name(dir) else {
+        return Vec::new();
+    };
+    let prefix = format!(".{name}.{kind}-");
+    let Ok(entries) = fs::read_dir(&parent) else {
+        return Vec::new();
+    };
+    let mut found: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.path())
+        .collect();
+    found.sort();
+    found
+}
+
+/// Whether `dir` holds a checkpoint manifest (a model's or an ensemble's).
+fn holds_checkpoint(dir: &Path) -> bool {
+    dir.join(MANIFEST).is_file() || dir.join(ENSEMBLE_MANIFEST).is_file()
+}
+
+/// The previous version of checkpoint `dir` that a save killed between its two renames left
+/// aside (`dir` itself is then missing), if any.
+fn moved_aside(dir: &Path) -> Option<PathBuf> {
+    if dir.exists() {
+        return None;
+    }
+    interrupted_siblings(dir, "old")
+        .into_iter()
+        .rev()
+        .find(|p| holds_checkpoint(p))
+}
+
+/// Puts back the checkpoint `dir` after a save that was killed while the previous version was
+/// moved aside (the only moment of a save when `dir` is missing): returns whether it did.
+/// Saves and loads call it themselves; call it before testing whether `dir` exists.
+///
+/// # Errors
+/// [`TravNetError::Io`] if the rename fails.
+pub fn recover_interrupted_save(dir: &Path) -> Result<bool> {
+    let Some(old) = moved_aside(dir) else {
+        return Ok(false);
+    };
+    fs::rename(&old, dir).map_err(io(dir))?;
+    sync_dir(dir.parent().unwrap_or(Path::new(".")))?;
+    Ok(true)
+}
+
+/// Syncs a file or directory to disk (a directory: its entries, so renames into it are durable).
+fn sync_dir(path: &Path) -> Result<()> {
+    let path = if path.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        path
+    };
+    fs::File::open(path)
+        .and_then(|f| f.sync_all())
+        .map_err(io(path))
+}
+
+/// Syncs every file and directory under `dir`, `dir` last.
+fn sync_tree(dir: &Path) -> Result<()> {
+    for entry in fs::read_dir(dir).map_err(io(dir))? {
+        let path = entry.map_err(io(dir))?.path();
+        if path.is_dir() {
+            sync_tree(&path)?;
+        } else {
+            sync_dir(&path)?;
+        }
+    }
+    sync_dir(dir)
+}
+
+/// Writes a directory with `write` into a temporary sibling of `dir`, syncs it, then renames
+/// it into place (replacing an existing `dir`: moved aside to `.NAME.old-…`, the new one
+/// renamed in, the old one removed), and syncs the parent, so a reader sees the old directory
+/// or the new one. A save killed between the two renames leaves `dir` missing and the old
+/// version aside: loads read it there and the next save (or [`recover_interrupted_save`])
+/// puts it back; leftovers of killed saves (`.NAME.tmp-…`, `.NAME.old-…`) are removed after
+/// the next successful save. Only an empty directory or a checkpoint is replaced: a file or
+/// a directory of anything else is an error, and stays as it was. One process saves a given
+/// `dir` at a time.
+fn save_atomically(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    recover_interrupted_save(dir)?;
+    if dir.exists() {
+        if !dir.is_dir() {
+            return Err(bad(
+                dir,
+                "is a file, not a checkpoint directory; nothing was written",
+            ));
+        }
+        let empty = fs::read_dir(dir).map_err(io(dir))?.next().is_none();
+        if !empty && !holds_checkpoint(dir) {
+            return Err(bad(
+                dir,
+                "holds files but no checkpoint (checkpoint.json or ensemble.json): refusing to \
+                 replace it; choose a new or empty directory",
+            ));
+        }
+    }
+    let (parent, name) = parent_and_name(dir)?;
     fs::create_dir_all(&parent).map_err(io(&parent))?;
     let unique = format!(
         "{}-{}",
@@ -133,13 +221,19 @@ fn save_atomically(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Resul
     );
     let tmp = parent.join(format!(".{name}.tmp-{unique}"));
     fs::create_dir_all(&tmp).map_err(io(&tmp))?;
-    let result = write(&tmp).and_then(|()| {
+    let result = write(&tmp).and_then(|()| sync_tree(&tmp)).and_then(|()| {
         let old = parent.join(format!(".{name}.old-{unique}"));
         let had_old = dir.exists();
         if had_old {
             fs::rename(dir, &old).map_err(io(dir))?;
         }
-        fs::rename(&tmp, dir).map_err(io(dir))?;
+        if let Err(e) = fs::rename(&tmp, dir) {
+            if had_old {
+                let _ = fs::rename(&old, dir);
+            }
+            return Err(io(dir)(e));
+        }
+        sync_dir(&parent)?;
         if had_old {
             fs::remove_dir_all(&old).map_err(io(&old))?;
         }
@@ -147,8 +241,21 @@ fn save_atomically(dir: &Path, write: impl FnOnce(&Path) -> Result<()>) -> Resul
     });
     if result.is_err() {
         let _ = fs::remove_dir_all(&tmp);
+        return result;
     }
-    result
+    for stale in interrupted_siblings(dir, "tmp")
+        .into_iter()
+        .chain(interrupted_siblings(dir, "old"))
+    {
+        let _ = fs::remove_dir_all(&stale);
+    }
+    Ok(())
+}
+
+/// The directory a load reads for checkpoint `dir`: `dir`, or the previous version a killed
+/// save left aside while `dir` is missing.
+fn readable(dir: &Path) -> PathBuf {
+    moved_aside(dir).unwrap_or_else(|| dir.to_path_buf())
 }
 
 impl TravModel {
@@ -189,7 +296,7 @@ impl TravModel {
     /// [`TravNetError::Checkpoint`] for a missing, truncated, corrupt or incompatible
     /// checkpoint; [`TravNetError::Io`] on read errors.
     pub fn load(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
-        let dir = dir.as_ref();
+        let dir = &readable(dir.as_ref());
         let path = dir.join(MANIFEST);
         if !path.exists() && dir.join(ENSEMBLE_MANIFEST).exists() {
             return Err(bad(
@@ -362,7 +469,7 @@ impl Ensemble {
     /// missing, truncated, corrupt or replaced member file, an unsupported version, members
     /// that differ in feature names or network config; [`TravNetError::Io`] on read errors.
     pub fn load(dir: impl AsRef<Path>, device: &Device) -> Result<Self> {
-        let dir = dir.as_ref();
+        let dir = &readable(dir.as_ref());
         let path = dir.join(ENSEMBLE_MANIFEST);
         if !path.exists() {
             if !dir.join(MANIFEST).exists() {
@@ -447,5 +554,76 @@ impl Ensemble {
             m.check_features(feature_names)?;
         }
         Ok(ensemble)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+
+    use std::fs;
+    use std::path::Path;
+
+    use super::{interrupted_siblings, recover_interrupted_save};
+    use crate::{TravModel, TravNetConfig, default_cpu_device};
+
+    fn model(seed: u64) -> TravModel {
+        let config = TravNetConfig::new()
+            .with_in_features(2)
+            .with_base_width(4)
+            .with_convs_per_level(1)
+            .with_seed(seed);
+        TravModel::untrained(config, vec!["a".into(), "b".into()], &default_cpu_device()).unwrap()
+    }
+
+    fn seed_of(dir: &Path) -> u64 {
+        TravModel::load(dir, &default_cpu_device())
+            .unwrap()
+            .config
+            .seed
+    }
+
+    #[test]
+    fn a_save_killed_between_its_renames_leaves_the_previous_checkpoint_readable() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("model");
+        model(1).save(&dir).unwrap();
+        // What a kill between the two renames of the next save leaves: the previous version
+        // moved aside, the new one complete in its temporary directory, no `model/`.
+        model(2).save(root.path().join("next")).unwrap();
+        fs::rename(root.path().join("next"), root.path().join(".model.tmp-9-9")).unwrap();
+        fs::rename(&dir, root.path().join(".model.old-9-9")).unwrap();
+        assert!(!dir.exists());
+        assert_eq!(seed_of(&dir), 1, "a load reads the previous version aside");
+        assert_eq!(
+            crate::Ensemble::load(&dir, &default_cpu_device())
+                .unwrap()
+                .members[0]
+                .config
+                .seed,
+            1
+        );
+        // The next save puts it back, replaces it, and removes the leftovers.
+        model(3).save(&dir).unwrap();
+        assert_eq!(seed_of(&dir), 3);
+        assert!(interrupted_siblings(&dir, "tmp").is_empty());
+        assert!(interrupted_siblings(&dir, "old").is_empty());
+    }
+
+    #[test]
+    fn recovery_puts_the_previous_version_back_and_is_a_no_op_otherwise() {
+        let root = tempfile::tempdir().unwrap();
+        let dir = root.path().join("model");
+        assert!(
+            !recover_interrupted_save(&dir).unwrap(),
+            "nothing saved yet"
+        );
+        model(4).save(&dir).unwrap();
+        assert!(!recover_interrupted_save(&dir).unwrap(), "complete");
+        fs::rename(&dir, root.path().join(".model.old-1-2")).unwrap();
+        // A half-written temporary directory is never taken for a checkpoint.
+        fs::create_dir(root.path().join(".model.old-0-1")).unwrap();
+        assert!(recover_interrupted_save(&dir).unwrap());
+        assert_eq!(seed_of(&dir), 4);
     }
 }

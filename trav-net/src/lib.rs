@@ -15,7 +15,7 @@ mod train;
 mod unet;
 
 pub use burn;
-pub use checkpoint::{CHECKPOINT_VERSION, ENSEMBLE_CHECKPOINT_VERSION};
+pub use checkpoint::{CHECKPOINT_VERSION, ENSEMBLE_CHECKPOINT_VERSION, recover_interrupted_save};
 pub use data::{AugmentConfig, Batch, Sample, StandardScaler, augment};
 pub use error::{Result, TravNetError};
 pub use fast::{Parallelism, fast_conv_backward, fast_conv_forward};

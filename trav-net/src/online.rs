@@ -125,6 +125,12 @@ pub struct OnlineConfig {
     /// normalisation, Li et al. 2016).
     #[serde(default)]
     pub refit_base_scaler: bool,
+    /// L2-SP strength of a base model's fine-tuning (`bm1-*`; not in the paper; `0`: off, plain
+    /// fine-tuning as the paper): every step adds `base_anchor / 2 · Σ (w − w_base)²` over the
+    /// trainable weights to the loss ([`Trainer::anchor`]), so a handful of self-supervised
+    /// labels in a new world adjust the base model instead of pulling it wherever they point.
+    #[serde(default)]
+    pub base_anchor: f32,
 }
 
 impl Default for OnlineConfig {
@@ -143,6 +149,7 @@ impl Default for OnlineConfig {
             },
             lr_warmup_steps: 100,
             refit_base_scaler: false,
+            base_anchor: 0.0,
         }
     }
 }
@@ -175,8 +182,9 @@ impl OnlineConfig {
         }
     }
 
-    /// Checks every field: `n_adapt`, `cycle_period_s` and `ensemble_size` > 0, and the ranges
-    /// of [`TravNetConfig::validate`] and [`TrainConfig::validate`] for `net` and `train`.
+    /// Checks every field: `n_adapt`, `cycle_period_s` and `ensemble_size` > 0, the ranges
+    /// of [`TravNetConfig::validate`] and [`TrainConfig::validate`] for `net` and `train`, and
+    /// `base_anchor` finite and ≥ 0.
     ///
     /// # Errors
     /// [`TravNetError::InvalidConfig`] naming the first bad field (in declaration order; a
@@ -207,6 +215,12 @@ impl OnlineConfig {
         )?;
         crate::unet::check_net_config!(&self.net, "net.");
         crate::train::check_train_config!(&self.train, "train.");
+        check(
+            self.base_anchor.is_finite() && self.base_anchor >= 0.0,
+            "base_anchor",
+            self.base_anchor,
+            "must be finite and >= 0",
+        )?;
         Ok(())
     }
 }
@@ -532,13 +546,14 @@ impl Worker {
                 } else {
                     base.scaler.clone()
                 };
-                let t = Trainer::new(
+                let mut t = Trainer::new(
                     base.net.clone(),
                     base.config.clone(),
                     scaler,
                     train,
                     &self.device,
                 )?;
+                t.anchor(self.config.base_anchor)?;
                 Ok((t, self.config.train.fine_tune_lr))
             }
             _ => {

@@ -296,6 +296,8 @@ pub struct Trainer {
     last_loss: f64,
     /// `(ntr, tr)` loss weights: the config's, rebalanced by every [`Trainer::fit`].
     class_weights: (f32, f32),
+    /// L2-SP: the penalty weight and the anchored trainable weights ([`Trainer::anchor`]).
+    anchor: Option<(f32, Vec<Tensor<1>>)>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -336,6 +338,7 @@ impl Trainer {
         let class_weights = (config.weight_ntr, config.weight_tr);
         Ok(Self {
             class_weights,
+            anchor: None,
             net: Some(net),
             ema: None,
             optim,
@@ -369,6 +372,57 @@ impl Trainer {
     /// Forgets the Adam moments (a fresh optimiser).
     pub fn reset_optimizer(&mut self) {
         self.optim = adam(&self.config);
+    }
+
+    /// Anchors the network to its current weights (L2-SP, Li, Grandvalet and Davoine 2018;
+    /// not in the paper): every later step adds `weight / 2 · Σ (w − w₀)²` over the trainable
+    /// weights `w` and their values `w₀` now to the loss, so fine-tuning a base model on a few
+    /// labels of a new world stays near what the base learned instead of drifting wherever
+    /// those labels pull. `0` removes the anchor. The reported losses stay the data term.
+    ///
+    /// # Errors
+    /// [`TravNetError::InvalidConfig`] for a negative or non-finite `weight`;
+    /// [`TravNetError::LearnerStopped`] after a failed step lost the network.
+    pub fn anchor(&mut self, weight: f32) -> Result<()> {
+        crate::error::check(
+            weight.is_finite() && weight >= 0.0,
+            "anchor_weight",
+            weight,
+            "must be finite and >= 0",
+        )?;
+        let Some(net) = self.net.as_ref() else {
+            return Err(TravNetError::LearnerStopped {
+                reason: "trainer lost its network after a failed step".into(),
+            });
+        };
+        self.anchor = (weight > 0.0).then(|| {
+            let mut c = Trainable(Vec::new());
+            net.visit(&mut c);
+            (weight, c.0)
+        });
+        Ok(())
+    }
+
+    /// The L2-SP term `weight / 2 · Σ (w − w₀)²` of `net` (in the autodiff graph), or `None`
+    /// without an anchor.
+    fn anchor_penalty(&self, net: &TravUNet) -> Result<Option<Tensor<1>>> {
+        let Some((weight, anchor)) = &self.anchor else {
+            return Ok(None);
+        };
+        let mut d = Deviation {
+            anchor: anchor.iter(),
+            sum: None,
+            matched: 0,
+        };
+        net.visit(&mut d);
+        if d.matched != anchor.len() {
+            return Err(TravNetError::Length {
+                what: "L2-SP anchor tensors",
+                expected: anchor.len(),
+                actual: d.matched,
+            });
+        }
+        Ok(d.sum.map(|s| s.mul_scalar(0.5 * f64::from(*weight))))
     }
 
     /// One optimiser step on the (augmented) mini-batch `samples`; returns its loss, or `None`
@@ -420,6 +474,14 @@ impl Trainer {
             .copied()
             .map(f64::from)
             .unwrap_or(f64::NAN);
+        let loss = match self.anchor_penalty(&net) {
+            Ok(Some(penalty)) => loss + penalty,
+            Ok(None) => loss,
+            Err(e) => {
+                self.net = Some(net);
+                return Err(e);
+            }
+        };
         let grads = GradientsParams::from_grads(loss.backward(), &net);
         let net = self.optim.step(lr, net, grads);
         let averaged = self.averaged(&net);
@@ -633,6 +695,49 @@ impl ModuleVisitor for Collect {
         let t = param.val().detach();
         let n = t.shape().num_elements();
         self.0.push(t.reshape([n]));
+    }
+}
+
+/// The trainable float tensors of a module (those requiring gradients: batch-norm running
+/// statistics are not), in visit order, flattened, copied out of the autodiff graph.
+struct Trainable(Vec<Tensor<1>>);
+
+impl ModuleVisitor for Trainable {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        if t.is_require_grad() {
+            // A copy of the values sharing no autodiff state with the parameter.
+            let n = t.shape().num_elements();
+            let copy = Tensor::<D>::from_data(t.to_data(), &t.device());
+            self.0.push(copy.reshape([n]));
+        }
+    }
+}
+
+/// `Σ (w − a)²` over a module's trainable tensors `w` against [`Trainable`]'s anchors `a` in
+/// the same order, in the autodiff graph; `matched` counts the pairs of equal size.
+struct Deviation<'a> {
+    anchor: std::slice::Iter<'a, Tensor<1>>,
+    sum: Option<Tensor<1>>,
+    matched: usize,
+}
+
+impl ModuleVisitor for Deviation<'_> {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val();
+        if !t.is_require_grad() {
+            return;
+        }
+        let n = t.shape().num_elements();
+        let Some(a) = self.anchor.next().filter(|a| a.shape().num_elements() == n) else {
+            return;
+        };
+        self.matched += 1;
+        let d = (t.reshape([n]) - a.clone()).powi_scalar(2).sum();
+        self.sum = Some(match self.sum.take() {
+            Some(s) => s + d,
+            None => d,
+        });
     }
 }
 

@@ -98,6 +98,66 @@ impl TravNetConfig {
         self.base_width << level
     }
 
+    /// Voxels of the coarsest level's cells along each axis, `2^(levels − 1)`: the network is
+    /// translation-equivariant for shifts by multiples of it (the strided convolutions group
+    /// voxels by `floor(coord / 2)` at every level), so inputs cut out of a larger map keep
+    /// their predictions only when their coordinate offset is such a multiple.
+    pub fn coarsest_stride(&self) -> i32 {
+        1i32 << self.levels.saturating_sub(1).min(30)
+    }
+
+    /// The receptive radius in voxels (Chebyshev distance): a voxel's output depends on the
+    /// features and presence of input voxels at most this far away, along every axis, and on
+    /// nothing farther. Computed exactly for the worst alignment of the voxel to the coarse
+    /// cells, by following the deepest path back from the output (decoder convolutions and
+    /// inverse convolutions up, then strided and encoder convolutions down to the stem), each
+    /// 3×3×3 submanifold convolution reaching one cell of its level and each 2×2×2 stride-2
+    /// convolution the voxels of its cell. For the default network (4 levels, 2 convolutions
+    /// a level) it is 52 voxels, 5.2 m at 0.1 m.
+    ///
+    /// A prediction cut into tiles equals the prediction of the whole map voxel for voxel when
+    /// each tile carries this many voxels of context around the voxels it keeps (and the tiles'
+    /// offsets are multiples of [`coarsest_stride`](Self::coarsest_stride)).
+    ///
+    /// # Examples
+    /// ```
+    /// let config = trav_net::TravNetConfig::new();
+    /// assert_eq!(config.receptive_radius(), 52);
+    /// // One level: the stem and two convolutions.
+    /// assert_eq!(config.clone().with_levels(1).receptive_radius(), 1 + 2);
+    /// ```
+    pub fn receptive_radius(&self) -> i32 {
+        let levels = self.levels.clamp(1, 30);
+        let c = i64::try_from(self.convs_per_level).unwrap_or(i64::MAX / 4);
+        let mut worst = 0i64;
+        // Every alignment of the output voxel within a coarsest cell.
+        for p in 0..(1i64 << (levels - 1)) {
+            // The interval of cells the output depends on, at the current level.
+            let (mut lo, mut hi) = (p, p);
+            // Decoder: level 0's convolutions, then up from each level to the bottom.
+            for _ in 0..levels - 1 {
+                lo -= c;
+                hi += c;
+                lo = lo.div_euclid(2);
+                hi = hi.div_euclid(2);
+            }
+            // The bottom level's (encoder) convolutions.
+            lo -= c;
+            hi += c;
+            // Encoder: down to level 0 (a coarse cell reads the two fine cells it covers),
+            // each level's convolutions.
+            for _ in 0..levels - 1 {
+                lo *= 2;
+                hi = 2 * hi + 1;
+                lo -= c;
+                hi += c;
+            }
+            // The stem's 3×3×3 convolution (enc0's convolutions were counted with level 0).
+            worst = worst.max(p - (lo - 1)).max(hi + 1 - p);
+        }
+        i32::try_from(worst).unwrap_or(i32::MAX)
+    }
+
     /// A lower bound on the number of weights of this network (its convolution and head
     /// weights, the decoder's concatenated inputs counted once), or `None` if it exceeds
     /// `limit` (checked arithmetic, no allocation: a loader refuses an absurd stored

@@ -504,3 +504,58 @@ fn fit_with_progress_reports_every_epoch_as_the_report_records_it() {
     // Two batches of 4 per epoch.
     assert_eq!(report.steps, 12);
 }
+
+/// `TravNetConfig::receptive_radius` against the network itself: on a line of voxels, the
+/// outputs that change when one voxel's features change lie within the radius, and over every
+/// alignment of that voxel to the coarse cells the farthest change is exactly the radius.
+#[test]
+fn the_receptive_radius_is_where_a_change_stops_reaching() {
+    let device = default_cpu_device();
+    for (levels, convs, axis) in [(4, 2, 0), (3, 1, 1), (2, 2, 2)] {
+        let config = TravNetConfig::new()
+            .with_in_features(2)
+            .with_base_width(4)
+            .with_levels(levels)
+            .with_convs_per_level(convs)
+            .with_seed(11);
+        let radius = config.receptive_radius();
+        let model = TravModel::untrained(config, names(), &device).unwrap();
+        let n = 4 * radius + 16;
+        let coords: Vec<[i32; 3]> = (0..n)
+            .map(|i| {
+                let mut c = [3, -2, 5];
+                c[axis] += i;
+                c
+            })
+            .collect();
+        let features: Vec<f32> = (0..n)
+            .flat_map(|i| {
+                [
+                    ((i * 7) % 5) as f32 * 0.3 - 0.6,
+                    ((i * 3) % 4) as f32 * 0.25,
+                ]
+            })
+            .collect();
+        let before = model.predict(&coords, &features).unwrap();
+        let mut farthest = 0;
+        let stride = 1 << (levels - 1);
+        for p0 in 2 * radius..2 * radius + stride {
+            let mut changed = features.clone();
+            // Large enough that the change survives every layer in f32 where it reaches.
+            changed[2 * p0 as usize] = 1e12;
+            changed[2 * p0 as usize + 1] = -1e12;
+            let after = model.predict(&coords, &changed).unwrap();
+            for (i, (a, b)) in before.iter().zip(&after).enumerate() {
+                if a != b {
+                    let d = (i as i32 - p0).abs();
+                    assert!(
+                        d <= radius,
+                        "levels {levels}: voxel {i} changed at distance {d} > radius {radius}"
+                    );
+                    farthest = farthest.max(d);
+                }
+            }
+        }
+        assert_eq!(farthest, radius, "levels {levels}, convs {convs}");
+    }
+}

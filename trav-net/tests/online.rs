@@ -29,6 +29,7 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
         },
         lr_warmup_steps: 0,
         refit_base_scaler: false,
+        base_anchor: 0.0,
     }
 }
 
@@ -175,5 +176,128 @@ fn a_base_model_keeps_or_refits_its_scaler_as_configured() {
             assert_eq!(scaler, &base.scaler);
         }
         learner.shutdown().unwrap();
+    }
+}
+
+mod anchor {
+    use burn::tensor::Tensor;
+    use trav_net::{
+        OnlineConfig, Sample, StandardScaler, TrainConfig, Trainer, TravNetConfig, TravNetError,
+        TravUNet, default_cpu_device,
+    };
+
+    use crate::common::synthetic_sample;
+
+    fn flat<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+        t.into_data().try_into_vec::<f32>().unwrap()
+    }
+
+    /// The convolution and head weights of a network (no batch-norm statistics, which
+    /// training moves whatever the loss).
+    fn conv_weights(net: &TravUNet) -> Vec<f32> {
+        let mut w = flat(net.stem.conv.weight.val());
+        for c in &net.enc0 {
+            w.extend(flat(c.conv.weight.val()));
+        }
+        for d in &net.down {
+            w.extend(flat(d.conv.weight.val()));
+            for c in &d.convs {
+                w.extend(flat(c.conv.weight.val()));
+            }
+        }
+        for u in &net.up {
+            w.extend(flat(u.conv.weight.val()));
+            for c in &u.convs {
+                w.extend(flat(c.conv.weight.val()));
+            }
+        }
+        w.extend(flat(net.head_weight.val()));
+        w
+    }
+
+    fn weights_of(t: &Trainer) -> Vec<f32> {
+        let m = t
+            .model(vec!["indicator".into(), "noise".into()], 0, "")
+            .unwrap();
+        conv_weights(&m.net)
+    }
+
+    fn trainer(seed: u64) -> (Trainer, Vec<Sample>) {
+        let device = default_cpu_device();
+        let net = TravNetConfig::new()
+            .with_in_features(2)
+            .with_base_width(4)
+            .with_convs_per_level(1)
+            .with_seed(seed);
+        let samples: Vec<Sample> = (0..6).map(|i| synthetic_sample(i, 10)).collect();
+        let scaler = StandardScaler::fit(samples.iter(), 2).unwrap();
+        let train = TrainConfig {
+            batch_size: 3,
+            seed: 1,
+            ..TrainConfig::default()
+        };
+        let t = Trainer::new(net.try_init(&device).unwrap(), net, scaler, train, &device).unwrap();
+        (t, samples)
+    }
+
+    fn squared_distance(a: &[f32], b: &[f32]) -> f64 {
+        a.iter().zip(b).map(|(x, y)| f64::from(x - y).powi(2)).sum()
+    }
+
+    /// L2-SP against its definition: anchored at the current weights the penalty is zero, so
+    /// the first step's loss is the plain one; a strong anchor keeps the weights far closer to
+    /// the anchor than plain training does over the same steps; weight 0 is plain training.
+    #[test]
+    fn an_anchor_keeps_fine_tuning_near_the_base_weights() {
+        let (mut plain, samples) = trainer(3);
+        let (mut zero, _) = trainer(3);
+        let (mut strong, _) = trainer(3);
+        zero.anchor(0.0).unwrap();
+        strong.anchor(1e4).unwrap();
+        let base = weights_of(&plain);
+        assert_eq!(base, weights_of(&strong));
+        let refs: Vec<&Sample> = samples.iter().collect();
+        let lr = 1e-2;
+        for step in 0..30 {
+            let batch = &refs[(step % 2) * 3..(step % 2) * 3 + 3];
+            let a = plain.step(batch, lr).unwrap().unwrap();
+            let b = zero.step(batch, lr).unwrap().unwrap();
+            let c = strong.step(batch, lr).unwrap().unwrap();
+            assert_eq!(a, b, "anchor 0 is plain training (step {step})");
+            if step == 0 {
+                // w = w0: the penalty and its gradient are zero before the first update.
+                assert!((a - c).abs() < 1e-6, "first step: {a} vs {c}");
+            }
+        }
+        let moved_plain = squared_distance(&weights_of(&plain), &base);
+        let moved_strong = squared_distance(&weights_of(&strong), &base);
+        assert!(moved_plain > 0.0);
+        assert!(
+            moved_strong < 0.1 * moved_plain,
+            "anchored {moved_strong} vs plain {moved_plain}"
+        );
+    }
+
+    #[test]
+    fn a_negative_anchor_is_refused() {
+        let (mut t, _) = trainer(3);
+        assert!(matches!(
+            t.anchor(-1.0),
+            Err(TravNetError::InvalidConfig {
+                field: "anchor_weight",
+                ..
+            })
+        ));
+        let config = OnlineConfig {
+            base_anchor: f32::NAN,
+            ..OnlineConfig::default()
+        };
+        assert!(matches!(
+            config.validate(),
+            Err(TravNetError::InvalidConfig {
+                field: "base_anchor",
+                ..
+            })
+        ));
     }
 }

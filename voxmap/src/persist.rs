@@ -34,14 +34,12 @@ struct FileOwned {
 }
 
 impl VoxelMap {
-    /// Saves the whole map (configuration, local-map state and every chunk).
-    ///
-    /// The file is written to a temporary file beside `path`, synced, then renamed over
-    /// `path`: a crash mid-save leaves the previous file intact.
+    /// The whole map (configuration, local-map state and every chunk) in the file format of
+    /// [`save`](Self::save): magic, format version, payload length, CRC-32, payload.
     ///
     /// # Errors
-    /// [`VoxMapError::Io`] if writing fails.
-    pub fn save(&self, path: &Path) -> Result<()> {
+    /// [`VoxMapError::CorruptFile`] if encoding fails (it does not for a valid map).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let (chunks, bounds) = self.raw_parts();
         let file = FileRef {
             config: self.config(),
@@ -52,20 +50,42 @@ impl VoxelMap {
         let payload =
             bincode::serde::encode_to_vec(&file, bincode::config::standard()).map_err(|e| {
                 VoxMapError::CorruptFile {
-                    path: path.to_path_buf(),
+                    path: std::path::PathBuf::new(),
                     message: format!("encoding failed: {e}"),
                 }
             })?;
+        let mut out = Vec::with_capacity(24 + payload.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&VERSION.to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&crc32fast::hash(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        Ok(out)
+    }
+
+    /// Saves the whole map (configuration, local-map state and every chunk).
+    ///
+    /// The file is written to a temporary file beside `path`, synced, renamed over `path`,
+    /// and the directory synced: a crash mid-save leaves the previous file intact.
+    ///
+    /// # Errors
+    /// [`VoxMapError::Io`] if writing fails.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes()?;
         let tmp = tmp_path(path);
         let write = || -> std::io::Result<()> {
             let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(MAGIC)?;
-            f.write_all(&VERSION.to_le_bytes())?;
-            f.write_all(&(payload.len() as u64).to_le_bytes())?;
-            f.write_all(&crc32fast::hash(&payload).to_le_bytes())?;
-            f.write_all(&payload)?;
+            f.write_all(&bytes)?;
             f.sync_all()?;
-            std::fs::rename(&tmp, path)
+            drop(f);
+            std::fs::rename(&tmp, path)?;
+            // The rename itself is durable once the directory is synced.
+            if let Some(dir) = path.parent().filter(|p| !p.as_os_str().is_empty())
+                && let Ok(d) = std::fs::File::open(dir)
+            {
+                d.sync_all()?;
+            }
+            Ok(())
         };
         write().map_err(|e| {
             let _ = std::fs::remove_file(&tmp);
@@ -80,6 +100,15 @@ impl VoxelMap {
     /// not a voxmap file, has another format version, fails its checksum or does not decode.
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).map_err(|e| VoxMapError::io(path, e))?;
+        Self::from_bytes(&bytes, path)
+    }
+
+    /// Decodes a map from [`to_bytes`](Self::to_bytes) output; `path` only names the source
+    /// in errors.
+    ///
+    /// # Errors
+    /// [`VoxMapError::CorruptFile`] as [`load`](Self::load).
+    pub fn from_bytes(bytes: &[u8], path: &Path) -> Result<Self> {
         let corrupt = |message: String| VoxMapError::CorruptFile {
             path: path.to_path_buf(),
             message,

@@ -947,6 +947,35 @@ impl Scene {
         self.start
     }
 
+    /// The world-frame bounding box `(min, max)` of object `id` (an index into
+    /// [`objects`](Self::objects)), or `None` for an id out of range.
+    pub fn object_bounds(&self, id: usize) -> Option<(Point3<f64>, Point3<f64>)> {
+        let aabb = self.placed.get(id)?.aabb();
+        let p = |v: Vector| Point3::new(f64::from(v[0]), f64::from(v[1]), f64::from(v[2]));
+        Some((p(aabb.mins), p(aabb.maxs)))
+    }
+
+    /// Whether the shape of object `id` intersects the oriented box `half_extents` centred at
+    /// `pose` (world frame; `false` for an id out of range): what
+    /// [`blockers_intersecting_box`](Self::blockers_intersecting_box) tests, for any object,
+    /// vegetation included.
+    pub fn object_intersects_box(
+        &self,
+        id: usize,
+        pose: &Isometry3<f64>,
+        half_extents: &Vector3<f64>,
+    ) -> bool {
+        let Some(placed) = self.placed.get(id) else {
+            return false;
+        };
+        let half = Vector::new(
+            half_extents.x as f32,
+            half_extents.y as f32,
+            half_extents.z as f32,
+        );
+        placed.intersects_cuboid(&crate::geometry::to_pose(pose), half)
+    }
+
     /// Ids of the objects that stop the robot whose shape intersects the oriented box
     /// `half_extents` centred at `pose`.
     ///

@@ -18,6 +18,7 @@ use voxmap::{FeatureSet, VoxMapConfig};
 
 use trav_pipeline::frontend::FrontEndConfig;
 use trav_pipeline::recording::RobotBoxes;
+use trav_pipeline::ros::{BagConfig, NodeConfig};
 use trav_pipeline::session::SessionConfig;
 
 use crate::nav::NavConfig;
@@ -159,6 +160,10 @@ pub struct RunConfig {
     pub te_cloud_half_extent_m: f64,
     /// Point-to-point navigation after training, learned vs geometric costmap (simulator runs).
     pub nav: NavConfig,
+    /// What `--bag` reads from a ROS 2 bag (docs/reference/bags.md).
+    pub bag: BagConfig,
+    /// The live ROS 2 node of `node` (docs/reference/node.md).
+    pub node: NodeConfig,
 }
 
 impl Default for RunConfig {
@@ -177,6 +182,8 @@ impl Default for RunConfig {
             threshold: 0.5,
             te_cloud_half_extent_m: 10.0,
             nav: NavConfig::default(),
+            bag: BagConfig::default(),
+            node: NodeConfig::default(),
         }
     }
 }

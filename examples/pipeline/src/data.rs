@@ -216,25 +216,163 @@ pub fn score(model: &Ensemble, samples: &[Sample], threshold: f32) -> Result<Sco
     Ok(cm.into())
 }
 
-/// p(TR) of every voxel (any keys), predicted cube by cube, in input order.
+/// Edge of the tiles a map is predicted in, voxels (25.6 m at 0.1 m): a local map or a test
+/// scene is usually one tile. Each tile carries the network's receptive radius of context
+/// around it ([`tile_with_context`]), so where the tiles fall does not change a prediction.
+pub const PREDICT_TILE_VOXELS: i32 = 256;
+
+/// Tiles `voxels` for prediction: one sample per non-empty cube `floor(key / core)` (the
+/// tile's *core*), holding the core's voxels and, as context, every voxel within `context`
+/// voxels of the core along each axis. Only the core's labelled voxels are in the mask, so
+/// every voxel is scored and kept once. Coordinates are relative to a corner that is a
+/// multiple of `stride` (the network's [`coarsest_stride`](trav_net::TravNetConfig::coarsest_stride)),
+/// so a network whose [`receptive_radius`](trav_net::TravNetConfig::receptive_radius) is at
+/// most `context` predicts every core voxel exactly as from the whole map in one pass: no
+/// seams at the tile faces. Returns each sample with its rows (indices into `voxels`, in the
+/// sample's order) and which of them are the core's. Cores without a label when
+/// `need_label` are left out. `core` and `stride` below 1 count as 1, `context` below 0 as 0.
+pub fn tile_with_context(
+    voxels: &[LabelledVoxel],
+    set: &FeatureSet,
+    core: i32,
+    context: i32,
+    stride: i32,
+    need_label: bool,
+) -> Vec<ContextTile> {
+    let names = set.names();
+    context_tiles(voxels.iter().map(|(k, _, _)| k), core, context, stride)
+        .into_iter()
+        .filter_map(|(origin, rows, is_core)| {
+            let mut s = Sample {
+                coords: Vec::with_capacity(rows.len()),
+                features: Vec::with_capacity(rows.len() * names.len()),
+                n_features: names.len(),
+                labels: Vec::with_capacity(rows.len()),
+                mask: Vec::with_capacity(rows.len()),
+            };
+            for (&i, &c) in rows.iter().zip(&is_core) {
+                let (k, v, l) = &voxels[i];
+                s.coords
+                    .push([k.x - origin[0], k.y - origin[1], k.z - origin[2]]);
+                s.features.extend(names.iter().map(|&f| v.feature(f)));
+                s.labels.push(f32::from(l.unwrap_or(0)));
+                s.mask.push(c && l.is_some());
+            }
+            (!need_label || s.labelled() > 0).then_some(ContextTile {
+                sample: s,
+                rows,
+                core: is_core,
+            })
+        })
+        .collect()
+}
+
+/// One tile of [`tile_with_context`]: the sample (core and context voxels; only labelled core
+/// voxels masked), its rows into the tiled voxels, and which rows are the core's.
+#[derive(Clone, Debug)]
+pub struct ContextTile {
+    /// The network input.
+    pub sample: Sample,
+    /// Index into the tiled voxels of each of the sample's voxels.
+    pub rows: Vec<usize>,
+    /// Whether each of the sample's voxels belongs to the tile's core.
+    pub core: Vec<bool>,
+}
+
+/// `(origin, rows, is_core)` of every non-empty core cube, cores in key order, rows in key
+/// input order.
+fn context_tiles<'a>(
+    keys: impl Iterator<Item = &'a VoxelKey> + Clone,
+    core: i32,
+    context: i32,
+    stride: i32,
+) -> Vec<([i32; 3], Vec<usize>, Vec<bool>)> {
+    let core = core.max(1);
+    let stride = stride.max(1);
+    // The context, rounded up to whole coarse cells: the origin stays on the stride grid.
+    let margin = (context.max(0) + stride - 1) / stride * stride;
+    let cores = group_by_cube(keys.clone(), core);
+    let mut tiles: BTreeMap<[i32; 3], (Vec<usize>, Vec<bool>)> = cores
+        .keys()
+        .map(|&c| (c, (Vec::new(), Vec::new())))
+        .collect();
+    let range = |v: i32| {
+        let lo = v.saturating_sub(margin).div_euclid(core);
+        let hi = v.saturating_add(margin).div_euclid(core);
+        lo..=hi
+    };
+    for (i, k) in keys.enumerate() {
+        let own = [
+            k.x.div_euclid(core),
+            k.y.div_euclid(core),
+            k.z.div_euclid(core),
+        ];
+        for cx in range(k.x) {
+            for cy in range(k.y) {
+                for cz in range(k.z) {
+                    if let Some((rows, is_core)) = tiles.get_mut(&[cx, cy, cz]) {
+                        rows.push(i);
+                        is_core.push([cx, cy, cz] == own);
+                    }
+                }
+            }
+        }
+    }
+    tiles
+        .into_iter()
+        .map(|(c, (rows, is_core))| {
+            let origin = [
+                (c[0] * core - margin).div_euclid(stride) * stride,
+                (c[1] * core - margin).div_euclid(stride) * stride,
+                (c[2] * core - margin).div_euclid(stride) * stride,
+            ];
+            (origin, rows, is_core)
+        })
+        .collect()
+}
+
+/// The context a model's predictions need ([`tile_with_context`]): the largest receptive
+/// radius and coarsest stride of its members.
+pub fn model_context(model: &Ensemble) -> (i32, i32) {
+    model.members.iter().fold((0, 1), |(r, s), m| {
+        (
+            r.max(m.config.receptive_radius()),
+            s.max(m.config.coarsest_stride()),
+        )
+    })
+}
+
+/// p(TR) of every voxel (any keys), in input order, predicted in tiles of `core` voxels with
+/// the model's receptive radius of context ([`tile_with_context`]): the same as one pass over
+/// all of them.
 pub fn predict_voxels(
     model: &Ensemble,
     voxels: &[(VoxelKey, Voxel)],
     set: &FeatureSet,
-    cube: i32,
+    core: i32,
 ) -> Result<Vec<f32>> {
-    let cubes = group_by_cube(voxels.iter().map(|(k, _)| k), cube);
+    let (context, stride) = model_context(model);
     let names = set.names();
     let mut out = vec![0.0f32; voxels.len()];
-    for rows in cubes.values() {
-        let coords: Vec<[i32; 3]> = rows.iter().map(|&i| voxels[i].0.to_array()).collect();
+    for (origin, rows, is_core) in
+        context_tiles(voxels.iter().map(|(k, _)| k), core, context, stride)
+    {
+        let coords: Vec<[i32; 3]> = rows
+            .iter()
+            .map(|&i| {
+                let k = voxels[i].0;
+                [k.x - origin[0], k.y - origin[1], k.z - origin[2]]
+            })
+            .collect();
         let features: Vec<f32> = rows
             .iter()
             .flat_map(|&i| names.iter().map(move |&f| voxels[i].1.feature(f)))
             .collect();
         let p = model.predict(&coords, &features)?;
-        for (&i, v) in rows.iter().zip(p.mean) {
-            out[i] = v;
+        for ((&i, &c), v) in rows.iter().zip(&is_core).zip(p.mean) {
+            if c {
+                out[i] = v;
+            }
         }
     }
     Ok(out)
@@ -276,5 +414,140 @@ mod tests {
         assert_eq!(labelled, (-40..40).filter(|x| x % 3 == 0).count());
         // Minimum size and label requirements drop cubes.
         assert_eq!(tile(&voxels, &set, 32, 20, true).len(), 2);
+    }
+
+    /// A ground plane with tree-like columns, features varying in space.
+    fn forest_patch(n: i32) -> Vec<LabelledVoxel> {
+        let mut out = Vec::new();
+        for x in 0..n {
+            for y in 0..n {
+                let h = if (x * 7 + y * 3) % 23 == 0 { 12 } else { 1 };
+                for z in 0..h {
+                    let mut v = Voxel::unobserved(Point3::origin());
+                    v.hit_count = (1 + (x * 5 + y * 11 + z * 3) % 17) as u32;
+                    v.miss_count = ((x * 3 + y * 7 + z) % 9) as u32;
+                    v.intensity_mean = ((x + 2 * y + 5 * z) % 13) as f32 * 0.1;
+                    out.push((
+                        VoxelKey::new(x - 40, y + 7, z - 3),
+                        v,
+                        Some(u8::from(h == 1)),
+                    ));
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn context_tiles_keep_every_voxel_once_with_its_context() {
+        let voxels = forest_patch(50);
+        let set = FeatureSet::new(vec![FeatureName::HitCount, FeatureName::MissCount]);
+        let (core, context, stride) = (16, 5, 4);
+        let tiles = tile_with_context(&voxels, &set, core, context, stride, false);
+        let mut cored = vec![0usize; voxels.len()];
+        for t in &tiles {
+            assert_eq!(t.rows.len(), t.sample.len());
+            // The core cube of the tile: that of its first core voxel.
+            let first = t.rows[t.core.iter().position(|&c| c).unwrap()];
+            let k = voxels[first].0;
+            let c = [
+                k.x.div_euclid(core),
+                k.y.div_euclid(core),
+                k.z.div_euclid(core),
+            ];
+            // Every voxel within 8 (the context rounded up to the stride) of the core, and
+            // no other, in the tile (brute force over all voxels).
+            let within = |v: i32, c: i32| v >= c * core - 8 && v < (c + 1) * core + 8;
+            let expected: Vec<usize> = (0..voxels.len())
+                .filter(|&i| {
+                    let k = voxels[i].0;
+                    within(k.x, c[0]) && within(k.y, c[1]) && within(k.z, c[2])
+                })
+                .collect();
+            let mut rows = t.rows.clone();
+            rows.sort_unstable();
+            assert_eq!(rows, expected);
+            for ((&i, &is_core), (coord, &m)) in t
+                .rows
+                .iter()
+                .zip(&t.core)
+                .zip(t.sample.coords.iter().zip(&t.sample.mask))
+            {
+                let k = voxels[i].0;
+                let own = [
+                    k.x.div_euclid(core),
+                    k.y.div_euclid(core),
+                    k.z.div_euclid(core),
+                ];
+                assert_eq!(is_core, own == c);
+                assert_eq!(m, is_core, "only (labelled) core voxels are scored");
+                cored[i] += usize::from(is_core);
+                // Relative coordinates on the stride grid: the offset is a multiple of it.
+                for (a, b) in [k.x, k.y, k.z].iter().zip(coord) {
+                    assert_eq!((a - b).rem_euclid(stride), 0);
+                }
+            }
+        }
+        assert!(
+            cored.iter().all(|&n| n == 1),
+            "every voxel in exactly one core"
+        );
+    }
+
+    /// The seam test: predictions in small tiles with the receptive radius of context equal
+    /// one pass over the whole map; without context they do not (the faces lose it).
+    #[test]
+    fn where_the_tiles_fall_does_not_change_a_prediction() {
+        let set = FeatureSet::new(vec![
+            FeatureName::HitCount,
+            FeatureName::MissCount,
+            FeatureName::IntensityMean,
+        ]);
+        let config = trav_net::TravNetConfig::new()
+            .with_in_features(3)
+            .with_base_width(4)
+            .with_seed(5);
+        let device = trav_net::default_cpu_device();
+        let names = feature_names(&set);
+        let model = Ensemble {
+            members: vec![trav_net::TravModel::untrained(config, names, &device).unwrap()],
+        };
+        let voxels: Vec<(VoxelKey, Voxel)> = forest_patch(70)
+            .into_iter()
+            .map(|(k, v, _)| (k, v))
+            .collect();
+        let whole = predict_voxels(&model, &voxels, &set, 1 << 20).unwrap();
+        let tiled = predict_voxels(&model, &voxels, &set, 16).unwrap();
+        let worst = whole
+            .iter()
+            .zip(&tiled)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(worst < 1e-6, "tiled differs from one pass by {worst}");
+        // Without context the tile faces see less: the test can tell.
+        let (context, stride) = model_context(&model);
+        assert_eq!((context, stride), (52, 8));
+        let mut seamed = vec![0.0; voxels.len()];
+        let with_labels: Vec<LabelledVoxel> = voxels.iter().map(|(k, v)| (*k, *v, None)).collect();
+        for t in tile_with_context(&with_labels, &set, 16, 0, stride, false) {
+            let p = model
+                .predict(&t.sample.coords, &t.sample.features)
+                .unwrap()
+                .mean;
+            for ((&i, &c), v) in t.rows.iter().zip(&t.core).zip(p) {
+                if c {
+                    seamed[i] = v;
+                }
+            }
+        }
+        let seam = whole
+            .iter()
+            .zip(&seamed)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            seam > 100.0 * worst.max(1e-7),
+            "no seam without context: {seam}"
+        );
     }
 }

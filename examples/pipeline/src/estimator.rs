@@ -4,23 +4,18 @@
 //! `run` (the TE cloud and costmap at the end), the navigation experiment (every replan),
 //! `predict` and the online tutorial all go through [`Estimator`].
 
-use std::io::Write;
 use std::path::Path;
 use std::sync::Arc;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use costmap::TeVoxel;
 use nalgebra::{Point3, Vector3};
 use ograph::VoxelFilter;
 use trav_net::Ensemble;
 use voxmap::{FeatureSet, Voxel, VoxelKey, VoxelMap};
 
-use crate::data::{CUBE_VOXELS, feature_names, predict_voxels};
+use crate::data::{PREDICT_TILE_VOXELS, feature_names, predict_voxels};
 use crate::ply::{PlyColumn, PlyType, write_ply};
-
-/// Edge of the cubes a map is predicted in, voxels: twice the training cubes (6.4 m at
-/// 0.1 m), so most voxels see the context of their neighbours.
-pub const PREDICT_CUBE_VOXELS: i32 = 2 * CUBE_VOXELS;
 
 /// A model and the feature set it reads: p(TR) of map voxels.
 ///
@@ -83,13 +78,15 @@ impl Estimator {
         &self.features
     }
 
-    /// p(TR) of each voxel, in input order, predicted in cubes of [`PREDICT_CUBE_VOXELS`].
+    /// p(TR) of each voxel, in input order: tiles of [`PREDICT_TILE_VOXELS`] with the model's
+    /// receptive radius of context, so the result equals one pass over all the voxels (no
+    /// seams where tiles meet).
     /// A non-finite network output becomes 0 (NTR): the planner never drives on a NaN.
     ///
     /// # Errors
     /// A failed prediction.
     pub fn predict(&self, voxels: &[(VoxelKey, Voxel)]) -> Result<Vec<f32>> {
-        let mut p = predict_voxels(&self.model, voxels, &self.features, PREDICT_CUBE_VOXELS)?;
+        let mut p = predict_voxels(&self.model, voxels, &self.features, PREDICT_TILE_VOXELS)?;
         for v in &mut p {
             *v = if v.is_finite() {
                 v.clamp(0.0, 1.0)
@@ -168,19 +165,14 @@ pub fn write_te_cloud(path: &Path, te: &[TeVoxel], resolution: f64) -> Result<()
     if !csv {
         return write_te_ply(path, te, resolution);
     }
-    let tmp = path.with_extension("csv.tmp");
-    let body = || -> std::io::Result<()> {
-        let mut w = std::io::BufWriter::new(std::fs::File::create(&tmp)?);
+    crate::durable::write_atomic_with(path, |w| {
         writeln!(w, "x,y,z,prob")?;
         for v in te {
             let c = v.key.center(resolution);
             writeln!(w, "{:.4},{:.4},{:.4},{:.6}", c.x, c.y, c.z, v.prob)?;
         }
-        w.into_inner().map_err(|e| e.into_error())?.sync_all()
-    };
-    body().with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot move into place", path.display()))
+        Ok(())
+    })
 }
 
 /// Reads a TE cloud as [`write_te_cloud`] writes it: a `.ply` with vertex properties `x, y, z,

@@ -12,7 +12,7 @@ use colmap::{ColMapConfig, StateLog};
 use forest_sim::VoxelSource;
 use nalgebra::{Isometry3, Point3};
 use ograph::{OGraph, OGraphConfig, SnapshotBuffer, UpdateReport, VoxelFilter};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use trav_net::ConfusionMatrix;
 use voxmap::{VoxMapConfig, VoxelKey, VoxelMap};
 
@@ -246,6 +246,27 @@ pub fn check_resolutions(map: f64, consumers: &[(&str, f64)]) -> Result<()> {
     Ok(())
 }
 
+/// Everything a front end holds besides its graph, taken right after a graph cycle (when the
+/// snapshot buffer is empty): with the graph saved at that cycle, a front end restored from it
+/// ([`FrontEnd::restore`]) continues exactly as one that never stopped.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrontEndState {
+    /// The collision-map state log: every stored robot state and the sampler's memory.
+    pub log: StateLog,
+    /// The local map in voxmap's file format ([`VoxelMap::to_bytes`]).
+    pub local_map: Vec<u8>,
+    /// The newest pose sample.
+    pub pose: Option<Isometry3<f64>>,
+    /// Time of the stream's first event, seconds.
+    pub start: Option<f64>,
+    /// Start of the current graph cycle (the last cycle's end), seconds.
+    pub cycle_start: Option<f64>,
+    /// Time of the newest event handled, seconds.
+    pub last_time: Option<f64>,
+    /// The snapshot buffer's newest snapshot and last batch end ([`SnapshotBuffer::times`]).
+    pub snapshot_times: (Option<f64>, Option<f64>),
+}
+
 /// The front end's state.
 pub struct FrontEnd {
     /// The robot-centric local map.
@@ -293,6 +314,66 @@ impl FrontEnd {
             last_time: None,
             times: StageTimes::default(),
         })
+    }
+
+    /// What the front end holds besides the graph ([`FrontEndState`]).
+    ///
+    /// # Errors
+    /// The snapshot buffer is not empty (call it right after a graph cycle), or the local map
+    /// cannot be encoded.
+    pub fn state(&self) -> Result<FrontEndState> {
+        if !self.buffer.is_empty() {
+            anyhow::bail!(
+                "front-end state: the snapshot buffer holds snapshots since the last cycle"
+            );
+        }
+        Ok(FrontEndState {
+            log: self.log.clone(),
+            local_map: self.map.to_bytes().context("local map")?,
+            pose: self.pose,
+            start: self.start,
+            cycle_start: self.cycle_start,
+            last_time: self.last_time,
+            snapshot_times: self.buffer.times(),
+        })
+    }
+
+    /// Continues from `state` (as [`FrontEnd::state`] took it, with the graph of the same
+    /// cycle already in place): the local map, the collision-map log, the newest pose and the
+    /// cycle and snapshot clocks. `source` names the state's file in errors.
+    ///
+    /// # Errors
+    /// A local map that does not decode, or a map or collision-map configuration other than
+    /// this front end's (a resumed run must map as the interrupted one did); nothing changes then.
+    pub fn restore(&mut self, state: FrontEndState, source: &std::path::Path) -> Result<()> {
+        let map = VoxelMap::from_bytes(&state.local_map, source)
+            .with_context(|| format!("{}: local map", source.display()))?;
+        if map.config() != self.map.config() {
+            anyhow::bail!(
+                "{}: the saved local map's configuration differs from this run's `[map]` \
+                 (resume with the interrupted run's configuration)",
+                source.display()
+            );
+        }
+        if state.log.config() != self.log.config() {
+            anyhow::bail!(
+                "{}: the saved collision-map log's configuration differs from this run's \
+                 `[colmap]` or robot boxes (resume with the interrupted run's configuration and data)",
+                source.display()
+            );
+        }
+        let (last_snapshot, last_batch_end) = state.snapshot_times;
+        let buffer =
+            SnapshotBuffer::resume(self.graph.config().clone(), last_snapshot, last_batch_end)
+                .with_context(|| format!("{}: snapshot times", source.display()))?;
+        self.map = map;
+        self.log = state.log;
+        self.buffer = buffer;
+        self.pose = state.pose;
+        self.start = state.start;
+        self.cycle_start = state.cycle_start;
+        self.last_time = state.last_time;
+        Ok(())
     }
 
     /// Measures data time from `t0` (the stream's first event) instead of the first event

@@ -10,14 +10,18 @@
 //! `trav-pipeline` binary, its navigation experiment and the tutorials use.
 //!
 //! The modules below are the building blocks the binary composes: [`source`] (event streams
-//! from the simulator or a recording), [`recording`] (the recording format), [`frontend`] (the
+//! from the simulator or a recording), [`recording`] (the recording format), [`ros`] (ROS 2
+//! bags in and out: MCAP, CDR, PointCloud2, tf), [`frontend`] (the
 //! mapping and self-labelling front end), [`data`] (tiling voxels into network samples).
 
 pub mod data;
+pub mod durable;
 pub mod estimator;
 pub mod frontend;
 pub mod ply;
 pub mod recording;
+pub mod resume;
+pub mod ros;
 pub mod session;
 pub mod source;
 

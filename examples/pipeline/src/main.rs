@@ -16,7 +16,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 /// The online-adaptive, lidar-only traversability pipeline.
 ///
 /// Reference of every command, file format and config key: docs/reference/ in the repository
-/// (cli.md, recording.md, voxel-csv.md, outputs.md, config.md).
+/// (cli.md, recording.md, bags.md, voxel-csv.md, outputs.md, config.md).
 #[derive(Parser, Debug)]
 #[command(name = "trav-pipeline", version, about)]
 struct Cli {
@@ -51,9 +51,24 @@ enum Command {
     /// `base-model` / `bench strategies` (`config`) or of `costmap` (`config costmap`);
     /// docs/reference/config.md.
     Config(cmd::config::ConfigArgs),
+    /// ROS 2 bags (MCAP): `bag info FILE` (docs/reference/bags.md).
+    #[command(subcommand)]
+    Bag(BagCommand),
+    /// The pipeline as a live ROS 2 node over DDS: clouds, tf and collision flags in; costmap,
+    /// TE cloud and status out; SIGINT / SIGTERM saves the graph and the model and exits 0
+    /// (docs/reference/node.md; feature `ros2-node`).
+    #[cfg(feature = "ros2-node")]
+    Node(Box<cmd::node::NodeArgs>),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(BenchCommand),
+}
+
+#[derive(Subcommand, Debug)]
+enum BagCommand {
+    /// Topics, types, message counts, time span and tf tree of a ROS 2 bag, and what `run
+    /// --bag` reads from it; exits 2 when a topic or frame the pipeline needs is missing.
+    Info(cmd::bag::BagInfoArgs),
 }
 
 #[derive(Subcommand, Debug)]
@@ -65,6 +80,10 @@ enum BenchCommand {
     /// The four online strategies (bm0/bm1 × ca0/ca1) on the same data over several seeds:
     /// the held-out MCC table (mean ± std), `OUT/strategies.json`.
     Strategies(Box<cmd::strategies::StrategiesArgs>),
+    /// Navigation benchmark: a model (once loaded) and the geometric baseline drive the same
+    /// goals on held-out scenes; success per ground-truth class of goal (vegetation-blocked,
+    /// open) with 95 % intervals, one JSON line (`--out FILE`: every goal).
+    Nav(Box<cmd::bench_nav::BenchNavArgs>),
 }
 
 /// The command tree, with negative numbers accepted as values everywhere (`--minutes -1` is an
@@ -182,8 +201,12 @@ fn run(cli: Cli) -> Result<()> {
         Command::Predict(a) => cmd::predict::cmd_predict(&a),
         Command::Costmap(a) => cmd::costmap::cmd_costmap(&a),
         Command::Config(a) => cmd::config::cmd_config(&a),
+        Command::Bag(BagCommand::Info(a)) => cmd::bag::cmd_bag_info(&a),
+        #[cfg(feature = "ros2-node")]
+        Command::Node(a) => cmd::node::run(&a),
         Command::Bench(BenchCommand::Map(a)) => cmd::map::cmd_bench_map(&a, cli.threads),
         Command::Bench(BenchCommand::Conv(a)) => cmd::bench_conv::cmd_bench_conv(&a, cli.threads),
         Command::Bench(BenchCommand::Strategies(a)) => cmd::strategies::cmd_strategies(&a),
+        Command::Bench(BenchCommand::Nav(a)) => cmd::bench_nav::cmd_bench_nav(&a),
     }
 }

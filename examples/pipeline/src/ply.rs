@@ -81,7 +81,7 @@ impl PlyType {
 
     /// `v` stored as this type, little endian: floats rounded to the type's precision,
     /// integers saturated to its range (fractions truncated).
-    fn write_le(&self, v: f64, w: &mut impl Write) -> std::io::Result<()> {
+    fn write_le(&self, v: f64, w: &mut dyn Write) -> std::io::Result<()> {
         match self {
             Self::I8 => w.write_all(&(v as i8).to_le_bytes()),
             Self::U8 => w.write_all(&(v as u8).to_le_bytes()),
@@ -309,8 +309,8 @@ pub fn write_ply(
     write_ply_with_comments(path, &[], columns, rows, value)
 }
 
-/// Writes a binary little-endian PLY file with one vertex element, atomically (to
-/// `NAME.ply.tmp`, then renamed): `ply`, the format line, one `comment` line per entry of
+/// Writes a binary little-endian PLY file with one vertex element, atomically and durably
+/// ([`crate::durable::write_atomic`]): `ply`, the format line, one `comment` line per entry of
 /// `comments`, `element vertex {rows}`, a `property` line per column, `end_header`, then `rows`
 /// records of `value(row, column)` stored as each column's type (integers saturate).
 ///
@@ -351,21 +351,13 @@ pub fn write_ply_with_comments(
         header.push_str(&format!("property {} {}\n", c.ty.name(), c.name));
     }
     header.push_str("end_header\n");
-    let tmp = path.with_extension("ply.tmp");
-    let mut w = std::io::BufWriter::new(
-        std::fs::File::create(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?,
-    );
-    let mut body = || -> std::io::Result<()> {
+    crate::durable::write_atomic_with(path, |w| {
         w.write_all(header.as_bytes())?;
         for r in 0..rows {
             for (j, c) in columns.iter().enumerate() {
-                c.ty.write_le(value(r, j), &mut w)?;
+                c.ty.write_le(value(r, j), w)?;
             }
         }
-        w.flush()
-    };
-    body().with_context(|| format!("{}: write failed", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot move into place", path.display()))?;
-    Ok(())
+        Ok(())
+    })
 }

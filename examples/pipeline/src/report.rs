@@ -252,10 +252,7 @@ impl Report {
 
 /// Writes a file through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("{}: cannot move into place", path.display()))
+    trav_pipeline::durable::write_atomic(path, bytes)
 }
 
 /// Standard base64 (RFC 4648, with padding).

@@ -8,9 +8,10 @@
 //! cubes go to the background learner, which trains time-budgeted and publishes models;
 //! mapping never waits for it. At any time the session answers with the traversability of the
 //! local map around a pose, the costmap around a pose, the newest model and the reports of
-//! every cycle so far. With a checkpoint directory it saves the graph after every cycle and
-//! every published model, so a killed process leaves the last complete ones on disk and
-//! [`OnlineSession::resume`] continues from them.
+//! every cycle so far. With a checkpoint directory it saves the graph and the resume state
+//! (collision-map log, local map, clocks: [`crate::resume`]) after every cycle and every
+//! published model, each atomically, so a killed process leaves the last complete ones on disk
+//! and [`OnlineSession::resume`] continues from them.
 //!
 //! # Example
 //! ```no_run
@@ -61,6 +62,7 @@ use crate::estimator::Estimator;
 use crate::frontend::{
     FrontEnd, FrontEndConfig, GraphCycle, LabelQuality, Prequential, StageTimes, Truth,
 };
+use crate::resume::{self, ResumeState};
 use crate::source::{Event, Source};
 
 /// Everything an [`OnlineSession`] needs. `Default` is the configuration the project measured
@@ -87,8 +89,9 @@ pub struct SessionConfig {
     /// within it. Inputs older than what was already released are dropped and counted
     /// ([`SessionStats::late`]).
     pub reorder_window_s: f64,
-    /// Where the graph (`graph.og`, after every graph cycle) and the newest model (`model/`,
-    /// after every published model) are saved; `None` keeps them in memory only.
+    /// Where the graph (`graph.og`) and the resume state (`resume-CYCLE.state`,
+    /// [`crate::resume`]) are saved after every graph cycle and the newest model (`model/`)
+    /// after every published model, each atomically; `None` keeps them in memory only.
     pub checkpoint_dir: Option<PathBuf>,
 }
 
@@ -249,8 +252,11 @@ pub struct SessionStats {
     pub skipped: usize,
     /// Building training cubes and online validation, wall seconds.
     pub samples_s: f64,
-    /// Saving the graph, wall seconds.
+    /// Saving the graph and the resume state, wall seconds.
     pub graph_save_s: f64,
+    /// Size of the newest resume state saved ([`crate::resume`]), bytes (0 without a
+    /// checkpoint directory).
+    pub resume_state_bytes: u64,
     /// Saving published models, wall seconds.
     pub model_save_s: f64,
 }
@@ -325,7 +331,10 @@ pub struct OnlineSession {
     newest: f64,
     released: f64,
     collision: bool,
-    skip_until: Option<f64>,
+    /// Inputs handled at exactly the time `released` (a resume state's skip count).
+    released_count: u64,
+    /// Inputs to skip on resume: those before the time, and the first `n` at it.
+    skip: Option<(f64, u64)>,
     finished: bool,
     submitted_cycle: HashMap<u32, u64>,
     submissions: Vec<Submission>,
@@ -402,7 +411,8 @@ impl OnlineSession {
             newest: f64::NEG_INFINITY,
             released: f64::NEG_INFINITY,
             collision: false,
-            skip_until: None,
+            released_count: 0,
+            skip: None,
             finished: false,
             submitted_cycle: HashMap::new(),
             submissions: Vec::new(),
@@ -416,15 +426,27 @@ impl OnlineSession {
         })
     }
 
-    /// Resumes an interrupted session from its checkpoint directory `dir` (`graph.og` and
-    /// `model/`, as a session with `checkpoint_dir = dir` leaves them): the graph is continued,
-    /// the saved model (an ensemble's first member) is the base model (strategy `bm1-ca1` unless `config` asks for another
-    /// `bm1-*`), and inputs at or before the graph's newest pose are skipped. The collision-map
-    /// log and the local map start empty: they refill within one collision-box length of
-    /// driving, and the graph keeps every label they gave.
+    /// Resumes an interrupted session from its checkpoint directory `dir` (`graph.og`,
+    /// `model/` and the resume state `resume-CYCLE.state`, as a session with
+    /// `checkpoint_dir = dir` leaves them; [`OnlineSession::continue_checkpoint`]): the graph,
+    /// the collision-map log, the local map, the newest pose and the cycle and snapshot clocks
+    /// continue from the last graph cycle saved, the saved model (an ensemble's first member)
+    /// is the base model (strategy `bm1-ca1` unless `config` asks for another `bm1-*`), and
+    /// the inputs handled before that cycle's save are skipped: pushed the same stream, the
+    /// front end ends as an uninterrupted one would.
+    ///
+    /// What is not restored: the reorder window (inputs after the save are pushed again by
+    /// the driver), the report rows and timings of the cycles before the save
+    /// ([`OnlineSession::graph_cycles`], [`OnlineSession::training_cycles`],
+    /// [`OnlineSession::stats`] cover the resumed part), the learner's optimiser state
+    /// (training continues from the saved weights; the first submission carries every cube
+    /// of the graph, as every submission does) and the newest model's training cycle for the
+    /// prequential scores (they resume with the first cycle the resumed learner publishes).
+    /// The model is the newest saved one, which may be older than the graph.
     ///
     /// # Errors
-    /// A missing or unreadable graph or model (naming the file), or a model on other features.
+    /// A missing or unreadable graph, model or resume state (naming the file), a model on
+    /// other features, or a resume state of another map or collision-map configuration.
     pub fn resume(mut config: SessionConfig, dir: &Path) -> Result<Self> {
         let graph_path = dir.join("graph.og");
         if !graph_path.exists() {
@@ -433,6 +455,9 @@ impl OnlineSession {
         let graph = OGraph::load(&graph_path)
             .with_context(|| format!("resume {}", graph_path.display()))?;
         let model_dir = dir.join("model");
+        // A model save killed between its renames leaves the previous model aside: put it back.
+        trav_net::recover_interrupted_save(&model_dir)
+            .with_context(|| format!("resume {}", model_dir.display()))?;
         let base = if model_dir.is_dir() {
             // An ensemble's members all continue from its first (the learner starts its K
             // members from one base model).
@@ -455,8 +480,45 @@ impl OnlineSession {
             .checkpoint_dir
             .get_or_insert_with(|| dir.to_path_buf());
         let mut session = Self::new(config, base)?;
-        session.continue_graph(graph)?;
+        session.continue_checkpoint(dir, graph)?;
         Ok(session)
+    }
+
+    /// Continues `graph` (loaded from `dir/graph.og`) and, when `dir` holds the resume state
+    /// of the graph's cycle ([`crate::resume`]), the front end and the input position saved
+    /// with it; returns whether it found that state. Without it (a checkpoint of an older
+    /// version), only the graph continues ([`OnlineSession::continue_graph`]): the
+    /// collision-map log and the local map start empty and refill within one collision-box
+    /// length of driving, while the graph keeps every label they gave. Call it before pushing
+    /// any input.
+    ///
+    /// # Errors
+    /// As [`OnlineSession::continue_graph`]; an unreadable or mismatching resume state.
+    pub fn continue_checkpoint(&mut self, dir: &Path, graph: OGraph) -> Result<bool> {
+        let path = resume::state_path(dir, graph.cycle());
+        let state = if path.exists() {
+            let state = ResumeState::load(&path)?;
+            if state.graph_cycle != graph.cycle() {
+                bail!(
+                    "{}: the resume state is of graph cycle {}, the graph's is {}",
+                    path.display(),
+                    state.graph_cycle,
+                    graph.cycle()
+                );
+            }
+            Some(state)
+        } else {
+            None
+        };
+        self.continue_graph(graph)?;
+        let Some(state) = state else {
+            return Ok(false);
+        };
+        self.front.restore(state.front, &path)?;
+        self.collision = state.collision;
+        self.skip = Some((state.skip_time, state.skip_count));
+        self.submitted_cycle = state.submitted.into_iter().collect();
+        Ok(true)
     }
 
     /// Continues `graph` (a saved session's) instead of an empty one, with this session's
@@ -469,7 +531,7 @@ impl OnlineSession {
         if self.stats.events > 0 {
             bail!("continue_graph: the session has handled inputs already");
         }
-        self.skip_until = graph.last_time();
+        self.skip = graph.last_time().map(|t| (t, u64::MAX));
         graph.set_sample_filter(self.config.graph.sample_filter);
         graph
             .set_ntr_growth(
@@ -628,12 +690,24 @@ impl OnlineSession {
     fn release(&mut self, until: f64) -> Result<()> {
         while self.pending.peek().is_some_and(|p| p.time <= until) {
             let Some(p) = self.pending.pop() else { break };
+            if p.time == self.released {
+                self.released_count += 1;
+            } else {
+                self.released_count = 1;
+            }
             self.released = p.time;
             self.stats.events += 1;
-            if self.skip_until.is_some_and(|t| p.time <= t) {
+            if self
+                .skip
+                .is_some_and(|(t, n)| p.time < t || (p.time == t && self.released_count <= n))
+            {
                 self.stats.skipped += 1;
-                if let Input::Collision(c) = p.input {
-                    self.collision = c;
+                match p.input {
+                    Input::Collision(c)
+                    | Input::Pose {
+                        collision: Some(c), ..
+                    } => self.collision = c,
+                    _ => {}
                 }
                 continue;
             }
@@ -713,16 +787,48 @@ impl OnlineSession {
             .truth
             .as_ref()
             .map(|t| LabelQuality::of(&self.front.graph, t));
-        if let Some(dir) = &self.config.checkpoint_dir {
+        if let Some(dir) = self.config.checkpoint_dir.clone() {
             let t = Instant::now();
-            let path = dir.join("graph.og");
-            self.front
-                .graph
-                .save(&path)
-                .with_context(|| format!("{}", path.display()))?;
+            self.save_checkpoint(&dir)?;
             self.stats.graph_save_s += t.elapsed().as_secs_f64();
         }
         self.graph_cycles.push(gc);
+        Ok(())
+    }
+
+    /// Saves the resume state of this graph cycle, then `graph.og`, then removes the resume
+    /// states of other cycles (see [`crate::resume`]: the state matching the graph on disk
+    /// exists at every moment).
+    fn save_checkpoint(&mut self, dir: &Path) -> Result<()> {
+        let graph_cycle = self.front.graph.cycle();
+        let mut submitted: Vec<(u32, u64)> =
+            self.submitted_cycle.iter().map(|(k, v)| (*k, *v)).collect();
+        submitted.sort_unstable();
+        let state = ResumeState {
+            graph_cycle,
+            front: self.front.state()?,
+            collision: self.collision,
+            skip_time: self.released,
+            skip_count: self.released_count,
+            submitted,
+        };
+        let bytes = state.to_bytes()?;
+        self.stats.resume_state_bytes = bytes.len() as u64;
+        let state_path = resume::state_path(dir, graph_cycle);
+        crate::durable::write_atomic(&state_path, &bytes)?;
+        let path = dir.join("graph.og");
+        self.front
+            .graph
+            .save(&path)
+            .with_context(|| format!("{}: cannot save the graph", path.display()))?;
+        for (cycle, old) in resume::state_files(dir) {
+            if cycle != graph_cycle {
+                std::fs::remove_file(&old).with_context(|| {
+                    format!("{}: cannot remove an older resume state", old.display())
+                })?;
+            }
+        }
+        remove_temporaries(dir);
         Ok(())
     }
 
@@ -921,4 +1027,23 @@ fn save_model(model: &Ensemble, dir: &Path) -> Result<()> {
     model
         .save(dir)
         .with_context(|| format!("{}: cannot save the model", dir.display()))
+}
+
+/// Removes what writes of an earlier, killed process left in the checkpoint directory `dir`:
+/// `.NAME.tmp-PID` (the pipeline's and the costmap's atomic writes) and `graph.og.tmp-PID`
+/// (ograph's). Every write of this process renamed its temporary file already, and one process
+/// writes a checkpoint directory at a time, so none is in use. Best effort: a file that cannot
+/// be removed stays (it is never read).
+fn remove_temporaries(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.filter_map(|e| e.ok()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let ours =
+            (name.starts_with('.') && name.contains(".tmp-")) || name.starts_with("graph.og.tmp-");
+        if ours && e.path().is_file() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
 }

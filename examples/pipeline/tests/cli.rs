@@ -761,6 +761,95 @@ fn an_interrupted_run_resumes_from_its_graph_and_checkpoint() {
 
 /// After training, `run` drives the robot to the same goals with the learned and with the
 /// geometric (rigid-world) costmap and reports each goal (`navigation` in report.json).
+/// `bench nav` with the geometric baseline only: one JSON line whose counts add up, the same
+/// line (less the wall time) from a second run with the same seeds and thread count, and a
+/// report file holding every goal.
+#[test]
+fn bench_nav_is_deterministic_and_counts_goals_by_class() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("nav.toml");
+    std::fs::write(
+        &cfg,
+        "[sim]\nsize = [16.0, 16.0]\n[nav]\ngoal_distance_m = [3.0, 4.0]\ngoal_edge_margin_m = 1.5\n\
+         goal_timeout_s = 15.0\nlidar_columns = 120\nreturn_to_start = false\n",
+    )
+    .unwrap();
+    let bench = |out: &std::path::Path| {
+        let o = bin()
+            .args([
+                "--threads",
+                "1",
+                "bench",
+                "nav",
+                "--quiet",
+                "--scenes",
+                "sparse",
+            ])
+            .args(["--seeds", "5", "--goals", "2", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let text = String::from_utf8(o.stdout).unwrap();
+        assert_eq!(text.lines().count(), 1, "{text}");
+        let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
+        v.as_object_mut().unwrap().remove("wall_s");
+        v
+    };
+    let (first, second) = (dir.path().join("a.json"), dir.path().join("b.json"));
+    let a = bench(&first);
+    let b = bench(&second);
+    assert_eq!(
+        a, b,
+        "bench nav is deterministic for a seed and thread count"
+    );
+    assert_eq!(a["goals"]["all"], 2, "{a}");
+    let geometric = &a["sources"]["geometric"];
+    assert!(
+        a["sources"].get("learned").is_none(),
+        "no model, no learned source: {a}"
+    );
+    let all = &geometric["all"];
+    assert_eq!(all["goals"], 2);
+    let by_class: u64 = ["vegetation_blocked", "open", "unreachable"]
+        .iter()
+        .filter_map(|k| geometric.get(*k))
+        .map(|c| c["goals"].as_u64().unwrap())
+        .sum();
+    assert_eq!(by_class, 2, "{a}");
+    let rate = all["rate"].as_f64().unwrap();
+    let ci = all["ci95"].as_array().unwrap();
+    assert!(
+        ci[0].as_f64().unwrap() <= rate && rate <= ci[1].as_f64().unwrap(),
+        "{a}"
+    );
+    let report = read_json(&first);
+    let rows = report["runs"][0]["report"]["sources"][0]["goals"]
+        .as_array()
+        .unwrap();
+    assert_eq!(rows.len(), 2);
+    assert_eq!(
+        rows.iter().filter(|r| r["success"] == true).count() as u64,
+        all["reached"].as_u64().unwrap()
+    );
+    // Bad flags: one line, exit 2.
+    let o = bin()
+        .args(["bench", "nav", "--goals", "0"])
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--goals 0"));
+    let o = bin()
+        .args(["bench", "nav", "--model"])
+        .arg(dir.path().join("missing"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("does not exist"));
+}
+
 #[test]
 fn run_navigates_with_the_learned_and_the_geometric_costmap() {
     let _serial = online_lock();
@@ -813,6 +902,18 @@ fn run_navigates_with_the_learned_and_the_geometric_costmap() {
         }
         let reached = rows.iter().filter(|r| r["success"] == true).count() as u64;
         assert_eq!(s["totals"]["reached"].as_u64().unwrap(), reached);
+        // Every goal classified by the ground truth, the same for both sources, counted.
+        let legs = nav["legs"].as_array().unwrap();
+        let by_kind = s["totals"]["by_kind"].as_object().unwrap();
+        for (row, leg) in rows.iter().zip(legs) {
+            assert_eq!(row["kind"], leg["kind"]);
+            assert!(
+                ["vegetation_blocked", "open", "unreachable"]
+                    .contains(&row["kind"].as_str().unwrap())
+            );
+        }
+        let counted: u64 = by_kind.values().map(|k| k["goals"].as_u64().unwrap()).sum();
+        assert_eq!(counted, 2);
     }
     assert!(v["timing"]["navigation_s"].as_f64().unwrap() > 0.0);
     let html = std::fs::read_to_string(out.join("report.html")).unwrap();

@@ -859,3 +859,133 @@ fn fuzz_checkpoint_weights() {
     }
     .run();
 }
+
+/// A resume state as a session saves it after a graph cycle: a collision-map log of 10 s with
+/// a collision, the tiny map, the clocks.
+fn small_resume_state() -> trav_pipeline::resume::ResumeState {
+    let mut log = StateLog::new(ColMapConfig::default()).unwrap();
+    for i in 0..100 {
+        let t = 0.1 * f64::from(i);
+        let pose = Isometry3::translation(0.02 * t, 0.0, 0.3);
+        log.push(t, pose, (6.0..6.5).contains(&t)).unwrap();
+    }
+    trav_pipeline::resume::ResumeState {
+        graph_cycle: 1,
+        front: trav_pipeline::frontend::FrontEndState {
+            log,
+            local_map: tiny_map().to_bytes().unwrap(),
+            pose: Some(Isometry3::translation(0.2, 0.0, 0.3)),
+            start: Some(0.0),
+            cycle_start: Some(9.9),
+            last_time: Some(9.9),
+            snapshot_times: (Some(9.0), Some(9.9)),
+        },
+        collision: false,
+        skip_time: 9.9,
+        skip_count: 1,
+        submitted: vec![(0, 1), (1, 1)],
+    }
+}
+
+#[test]
+fn fuzz_resume_state() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("resume-000001.state");
+    let path = input.clone();
+    Target {
+        name: "resume-state",
+        seeds: vec![small_resume_state().to_bytes().unwrap()],
+        text: false,
+        names: input.display().to_string(),
+        input,
+        fixup: Some(&fix_crc_header as Fixup<'_>),
+        // What a resume reads: the state, then its local map.
+        read: &|| {
+            let s = trav_pipeline::resume::ResumeState::load(&path).map_err(err_anyhow)?;
+            VoxelMap::from_bytes(&s.front.local_map, &path)
+                .map(|_| ())
+                .map_err(err)
+        },
+    }
+    .run();
+}
+
+/// The run configuration (`run --config F`), read through the command line: the parser lives
+/// in the binary. A configuration that parses makes `run` stop at its next check, `--out`
+/// being a file, before any work; one that does not is an error naming `F`.
+#[test]
+fn fuzz_run_config_toml() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("run.toml");
+    let out_file = dir.path().join("not-a-directory");
+    let stderr_file = dir.path().join("stderr.txt");
+    std::fs::write(&out_file, b"").unwrap();
+    let defaults = std::process::Command::new(env!("CARGO_BIN_EXE_trav-pipeline"))
+        .arg("config")
+        .output()
+        .unwrap()
+        .stdout;
+    let tiny =
+        std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("../../docs/examples/tiny.toml"))
+            .unwrap();
+    let path = input.clone();
+    let read = || -> Result<(), String> {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_trav-pipeline"))
+            .args([
+                "run",
+                "--minutes",
+                "0.01",
+                "--no-test",
+                "--quiet",
+                "--config",
+            ])
+            .arg(&path)
+            .arg("--out")
+            .arg(&out_file)
+            .stdout(std::process::Stdio::null())
+            // A file, not a pipe: an error quoting a long key would fill a pipe's buffer.
+            .stderr(std::fs::File::create(&stderr_file).unwrap())
+            .spawn()
+            .unwrap();
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if start.elapsed() > SLOW_CALL {
+                child.kill().unwrap();
+                child.wait().unwrap();
+                panic!("run --config hangs");
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        };
+        let stderr = String::from_utf8_lossy(&std::fs::read(&stderr_file).unwrap()).into_owned();
+        if stderr.contains("panicked") || status.code() != Some(2) {
+            let head: String = stderr.chars().take(2000).collect();
+            panic!("run --config: exit {status}, stderr {head}");
+        }
+        if stderr.contains("is a file; expected an output directory") {
+            Ok(())
+        } else {
+            Err(stderr)
+        }
+    };
+    Target {
+        name: "run-config",
+        seeds: vec![defaults, tiny, common_tiny().into_bytes()],
+        text: true,
+        names: input.display().to_string(),
+        input,
+        fixup: None,
+        read: &read,
+    }
+    .run();
+}
+
+/// The CLI tests' tiny configuration (tests/common/mod.rs).
+fn common_tiny() -> String {
+    "[sim]\nsize = [12.0, 12.0]\nlidar_columns = 240\n[graph]\ncycle_period_s = 10.0\n\
+     cube_voxels = 16\n[online]\ncycle_period_s = 4.0\nmin_samples = 2\n[net]\nbase_width = 4\n\
+     levels = 2\n[nav]\nenabled = false\n"
+        .to_string()
+}

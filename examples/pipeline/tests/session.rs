@@ -287,13 +287,19 @@ fn the_default_session_learns_as_well_as_run() {
         .filter(|(_, g)| ograph::VoxelFilter::WithReturns.keeps(&g.voxel))
         .map(|(k, g)| (k, g.voxel, truth.get(&k).map(|l| l.label())))
         .collect();
-    let samples = trav_pipeline::data::tile(
+    // Scored as `run` scores its held-out scene: tiles with the network's context.
+    let net = SessionConfig::default().online.net;
+    let samples: Vec<trav_net::Sample> = trav_pipeline::data::tile_with_context(
         &voxels,
         &features,
-        trav_pipeline::data::CUBE_VOXELS,
-        0,
+        trav_pipeline::data::PREDICT_TILE_VOXELS,
+        net.receptive_radius(),
+        net.coarsest_stride(),
         true,
-    );
+    )
+    .into_iter()
+    .map(|t| t.sample)
+    .collect();
 
     // The default session on the default run's data.
     let train_sim = SimConfig::new(ScenePreset::Dense, 0, 8.0);
@@ -334,4 +340,135 @@ fn the_default_session_learns_as_well_as_run() {
         "session {:.3} vs run {theirs:.3}",
         ours.mcc
     );
+}
+
+/// The local map's voxels in a box that holds the whole tiny scene, sorted by key.
+fn local_voxels(session: &OnlineSession) -> Vec<(voxmap::VoxelKey, voxmap::Voxel)> {
+    let mut v = session.local_map().voxels_in_aabb(
+        &Point3::new(-20.0, -20.0, -5.0),
+        &Point3::new(20.0, 20.0, 10.0),
+    );
+    v.sort_by_key(|(k, _)| *k);
+    v
+}
+
+/// Copies the files of `from` into `to`.
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    for e in std::fs::read_dir(from).unwrap() {
+        let e = e.unwrap();
+        if e.path().is_file() {
+            std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_session_resumed_at_a_graph_cycle_continues_the_collision_log_and_the_local_map() {
+    let sim = tiny_sim(5, 0.6);
+    let msgs = messages(sim.clone());
+    let mut config = tiny_session(&sim);
+    config.online.min_samples = usize::MAX; // mapping only: the front end is under test
+    let dir = tempfile::tempdir().unwrap();
+    config.checkpoint_dir = Some(dir.path().to_path_buf());
+
+    // Uninterrupted. Right after graph cycle 1 is saved, the checkpoint directory is copied
+    // aside: what a process killed at that moment leaves.
+    let mut whole = OnlineSession::new(config.clone(), None).unwrap();
+    let killed = tempfile::tempdir().unwrap();
+    let graph_only = tempfile::tempdir().unwrap();
+    let mut copied_at = None;
+    for (i, m) in msgs.iter().enumerate() {
+        push(&mut whole, m);
+        if copied_at.is_none() && whole.graph_cycles().len() == 2 {
+            copy_dir(dir.path(), killed.path());
+            copy_dir(dir.path(), graph_only.path());
+            copied_at = Some(i);
+        }
+    }
+    whole.finish().unwrap();
+    assert!(
+        copied_at.is_some_and(|i| i + 50 < msgs.len()),
+        "the copy is mid-stream"
+    );
+    let states = trav_pipeline::resume::state_files(killed.path());
+    assert_eq!(
+        states.len(),
+        1,
+        "one resume state beside the graph: {states:?}"
+    );
+    let saved = trav_pipeline::resume::ResumeState::load(&states[0].1).unwrap();
+    assert_eq!(saved.graph_cycle, 2);
+    assert!(
+        saved.front.log.len() > 10,
+        "the log holds the states of two cycles"
+    );
+
+    // Resumed from the copy, fed the whole stream again (what it handled is skipped).
+    let mut resumed_config = config.clone();
+    resumed_config.checkpoint_dir = Some(killed.path().to_path_buf());
+    let mut resumed = OnlineSession::resume(resumed_config.clone(), killed.path()).unwrap();
+    let restored = voxmap::VoxelMap::from_bytes(&saved.front.local_map, &states[0].1).unwrap();
+    let restored = restored
+        .voxels_in_aabb(
+            &Point3::new(-20.0, -20.0, -5.0),
+            &Point3::new(20.0, 20.0, 10.0),
+        )
+        .len();
+    assert!(restored > 0);
+    assert_eq!(local_voxels(&resumed).len(), restored);
+    for m in &msgs {
+        push(&mut resumed, m);
+    }
+    resumed.finish().unwrap();
+    assert!(resumed.stats().skipped > 0);
+
+    // Against the uninterrupted run: the same collision-map states, the same local map, the
+    // same graph, byte for byte.
+    let end_state = |d: &std::path::Path| {
+        let f = trav_pipeline::resume::state_files(d);
+        assert_eq!(f.len(), 1);
+        trav_pipeline::resume::ResumeState::load(&f[0].1).unwrap()
+    };
+    let (a, b) = (end_state(dir.path()), end_state(killed.path()));
+    assert_eq!(a.graph_cycle, b.graph_cycle);
+    assert_eq!(a.front.log.states(), b.front.log.states());
+    assert!(a.front.log.len() > saved.front.log.len());
+    let (va, vb) = (local_voxels(&whole), local_voxels(&resumed));
+    assert!(!va.is_empty());
+    assert_eq!(va.len(), vb.len());
+    for ((ka, x), (kb, y)) in va.iter().zip(&vb) {
+        assert_eq!(ka, kb);
+        assert!((x.log_odds - y.log_odds).abs() < 1e-5, "{ka:?}");
+        assert_eq!(x.sample_count, y.sample_count, "{ka:?}");
+        assert!((x.mean - y.mean).norm() < 1e-9, "{ka:?}");
+    }
+    assert_eq!(
+        whole.graph().to_bytes().unwrap(),
+        resumed.graph().to_bytes().unwrap()
+    );
+    assert_eq!(whole.graph_cycles().len(), 4, "36 s of data in 10 s cycles");
+    assert_eq!(
+        resumed.graph_cycles().len(),
+        2,
+        "the cycles after the resume"
+    );
+
+    // Without the resume state (a checkpoint of an older version) the log starts empty: the
+    // resumed log then lacks the states of the first two cycles.
+    let copied = trav_pipeline::resume::state_files(graph_only.path());
+    assert_eq!(copied.len(), 1);
+    std::fs::remove_file(&copied[0].1).unwrap();
+    let mut partial_config = config;
+    partial_config.checkpoint_dir = Some(graph_only.path().to_path_buf());
+    let mut partial = OnlineSession::resume(partial_config, graph_only.path()).unwrap();
+    assert!(local_voxels(&partial).is_empty());
+    for m in &msgs {
+        push(&mut partial, m);
+    }
+    partial.finish().unwrap();
+    let c = end_state(graph_only.path());
+    assert!(c.front.log.len() < a.front.log.len());
+    whole.shutdown().unwrap();
+    resumed.shutdown().unwrap();
+    partial.shutdown().unwrap();
 }

@@ -20,6 +20,7 @@ use forest_sim::WorldFamily;
 use ograph::OGraphConfig;
 use serde::Serialize;
 use trav_net::OnlineConfig;
+use trav_pipeline::recording::RobotBoxes;
 use voxmap::FeatureSet;
 
 use crate::config::{RunConfig, SceneArg};
@@ -123,6 +124,16 @@ const RUN_TOP: Docs = &[
         "nav",
         "Point-to-point navigation after training, learned vs geometric costmap (simulator \
          runs only; skipped for `--recording`).",
+    ),
+    (
+        "bag",
+        "What `run --bag`, `map --bag` and `bag info` read from a ROS 2 bag (MCAP; \
+         docs/reference/bags.md); ignored without `--bag`.",
+    ),
+    (
+        "node",
+        "The live ROS 2 node of `trav-pipeline node` (DDS; docs/reference/node.md): node \
+         name, domain, topics, frames, QoS and rates; ignored by the other commands.",
     ),
 ];
 
@@ -472,6 +483,10 @@ const ONLINE: Docs = &[
         "A base model (bm1-*) starts from its own weights with its input scaler refitted on \
          the new world's samples of the cycle, on / off.",
     ),
+    (
+        "base_anchor",
+        "L2-SP strength of a base model's (bm1-*) fine-tuning: every step adds base_anchor / 2          times the summed squared distance of the trainable weights from the base model's to          the loss, per squared weight unit (0 = plain fine-tuning).",
+    ),
 ];
 
 const STRATEGY: Docs = &[
@@ -717,6 +732,13 @@ const NAV: Docs = &[
         "Run the geometric (rigid-world) baseline, on / off.",
     ),
     ("baseline", "The geometric baseline's parameters."),
+    (
+        "vegetation_detour_ratio",
+        "A goal is vegetation-blocked when the ground truth's shortest rigid-world route (every \
+         object in the baseline's height band an obstacle) is missing or longer than this times \
+         its shortest traversable route, ratio (the report counts vegetation-blocked and open \
+         goals apart).",
+    ),
 ];
 
 const RIGID_WORLD: Docs = &[
@@ -850,6 +872,240 @@ const EXPORT: Docs = &[
     ),
 ];
 
+const BAG: Docs = &[
+    (
+        "points_topic",
+        "The sensor_msgs/msg/PointCloud2 topic; empty: the bag's only PointCloud2 topic.",
+    ),
+    (
+        "tf_topic",
+        "The tf2_msgs/msg/TFMessage topic of time-stamped transforms.",
+    ),
+    (
+        "tf_static_topic",
+        "The tf2_msgs/msg/TFMessage topic of static (timeless) transforms.",
+    ),
+    (
+        "odometry_topic",
+        "A nav_msgs/msg/Odometry topic whose poses (header.frame_id → child_frame_id) join \
+         the tf tree; empty: poses from the tf topics only.",
+    ),
+    (
+        "collision_topic",
+        "The std_msgs/msg/Bool collision-flag topic (true: in collision, held until the next \
+         message); empty: no flags, every pose sample free.",
+    ),
+    (
+        "fixed_frame",
+        "The pipeline's world frame (odom or map); points are moved into it.",
+    ),
+    (
+        "base_frame",
+        "The robot's frame: the pose stream and the robot boxes are in it.",
+    ),
+    (
+        "sensor_frame",
+        "The lidar's frame; empty: the clouds' header.frame_id.",
+    ),
+    (
+        "pose_rate_hz",
+        "Pose samples of the base frame per second, Hz; 0: one at every stamp of the dynamic \
+         transforms between the fixed and the base frame.",
+    ),
+    (
+        "time_tolerance_s",
+        "A transform's end pose is held this long beyond its first and last stamp, seconds; \
+         points further out are skipped.",
+    ),
+    (
+        "fields",
+        "PointCloud2 field names; of each list the first name the cloud has is used.",
+    ),
+    (
+        "robot",
+        "The robot boxes in the base frame (bags carry none, except those trav-pipeline \
+         wrote); unset: the bag's, else the defaults (colmap's robot_box, collision_box).",
+    ),
+    (
+        "robot.robot_box",
+        "The box a free state marks traversable, [min x, min y, min z, max x, max y, max z] in \
+         metres.",
+    ),
+    (
+        "robot.collision_box",
+        "The box a collision state marks non-traversable, [min x, min y, min z, max x, max y, \
+         max z] in metres.",
+    ),
+];
+
+const NODE: Docs = &[
+    ("node_name", "The node's name (in every status message)."),
+    (
+        "namespace",
+        "The namespace relative topic names resolve in (`/`: none); absolute names (leading \
+         `/`) are used as they are.",
+    ),
+    (
+        "domain_id",
+        "The DDS domain (ROS_DOMAIN_ID), 0–232; the environment variable ROS_DOMAIN_ID and \
+         `--domain-id` override it.",
+    ),
+    (
+        "points_topic",
+        "The sensor_msgs/msg/PointCloud2 topic subscribed to (the lidar, any frame the tf \
+         tree connects).",
+    ),
+    (
+        "tf_topic",
+        "The tf2_msgs/msg/TFMessage topic of time-stamped transforms; a base-frame pose is \
+         pushed at each new stamp.",
+    ),
+    (
+        "tf_static_topic",
+        "The tf2_msgs/msg/TFMessage topic of static transforms (the lidar mount).",
+    ),
+    (
+        "collision_topic",
+        "The std_msgs/msg/Bool collision-flag topic (true: in collision), held from the \
+         newest pose stamp at its arrival; empty: no flags, every pose free.",
+    ),
+    (
+        "costmap_topic",
+        "The nav_msgs/msg/OccupancyGrid costmap published (0–100 occupancy, -1 unknown, in \
+         fixed_frame).",
+    ),
+    (
+        "te_cloud_topic",
+        "The sensor_msgs/msg/PointCloud2 TE cloud published (voxel centres x y z, prob = \
+         p(TR), rgb); empty: not published.",
+    ),
+    (
+        "status_topic",
+        "The std_msgs/msg/String status published (one JSON object: counters, skipped \
+         messages by topic, graph and training state, latency); empty: not published.",
+    ),
+    (
+        "fixed_frame",
+        "The pipeline's world frame (odom or map): points are moved into it, the outputs \
+         are in it.",
+    ),
+    (
+        "base_frame",
+        "The robot's frame: the pose stream and the robot boxes are in it.",
+    ),
+    (
+        "sensor_frame",
+        "The lidar's frame; empty: each cloud's header.frame_id.",
+    ),
+    (
+        "fields",
+        "PointCloud2 field names; of each list the first name the cloud has is used.",
+    ),
+    (
+        "time_tolerance_s",
+        "A transform's end pose is held this long beyond its first and last stamp, seconds; \
+         points further out are skipped and counted.",
+    ),
+    (
+        "tf_wait_s",
+        "A cloud waits at most this long for the tf data to reach its newest point, wall \
+         seconds; then it is deskewed with what there is.",
+    ),
+    (
+        "tf_history_s",
+        "Transforms older than this behind the newest pose stamp are forgotten, seconds.",
+    ),
+    (
+        "reorder_window_s",
+        "The session's reorder window, data seconds: a cloud may arrive this much after the \
+         poses that follow its newest point.",
+    ),
+    (
+        "publish_rate_hz",
+        "Costmap, TE cloud and status messages per second, Hz (wall clock).",
+    ),
+    (
+        "te_half_extent_m",
+        "Half extent of the square around the robot whose voxels form the TE cloud, metres.",
+    ),
+    (
+        "qos",
+        "The QoS of each topic: reliability (`reliable` / `best_effort`), durability \
+         (`volatile` / `transient_local`), depth (keep-last).",
+    ),
+    (
+        "robot",
+        "The robot boxes in the base frame; unset: the defaults (colmap's robot_box, \
+         collision_box).",
+    ),
+    (
+        "robot.robot_box",
+        "The box a free state marks traversable, [min x, min y, min z, max x, max y, max z] in \
+         metres.",
+    ),
+    (
+        "robot.collision_box",
+        "The box a collision state marks non-traversable, [min x, min y, min z, max x, max y, \
+         max z] in metres.",
+    ),
+];
+
+const NODE_QOS: Docs = &[
+    (
+        "points",
+        "The cloud subscription (best effort: matches the sensor-data QoS of lidar drivers \
+         and reliable publishers alike).",
+    ),
+    ("tf", "The /tf subscription."),
+    (
+        "tf_static",
+        "The /tf_static subscription (transient local: gets the latched mount transforms).",
+    ),
+    ("collision", "The collision-flag subscription."),
+    (
+        "costmap",
+        "The costmap publication (reliable + transient local depth 1, as map_server's /map: \
+         a late subscriber gets the newest costmap).",
+    ),
+    ("te_cloud", "The TE cloud publication."),
+    ("status", "The status publication."),
+];
+
+const QOS: Docs = &[
+    (
+        "reliability",
+        "`reliable` (resent until acknowledged) or `best_effort` (may drop; a best-effort \
+         reader matches either writer).",
+    ),
+    (
+        "durability",
+        "`volatile` or `transient_local` (the writer keeps its last depth samples for readers \
+         that join later).",
+    ),
+    ("depth", "History keep-last depth, samples."),
+];
+
+const BAG_FIELDS: Docs = &[
+    (
+        "x",
+        "The x coordinate field (metres, in the cloud's frame).",
+    ),
+    ("y", "The y coordinate field."),
+    ("z", "The z coordinate field."),
+    ("intensity", "Intensity field candidates; none present: 0."),
+    (
+        "time",
+        "Per-point time field candidates, relative to the header stamp: a float field is \
+         seconds (Velodyne `time`), an integer one nanoseconds (Ouster `t`); none present: \
+         every point at the stamp.",
+    ),
+    (
+        "return_number",
+        "Return-number field candidates (1 first, 2 second, other values unknown and skipped; \
+         `ring` is a laser index, not a return); none present: every point a first return.",
+    ),
+];
+
 /// The costmap's description groups under `prefix` (`""` for `config costmap`).
 fn costmap_docs(prefix: &str) -> Vec<(String, Docs)> {
     let join = |sub: &str| {
@@ -899,6 +1155,18 @@ fn run_docs() -> Vec<(String, Docs)> {
             ("nav", NAV),
             ("nav.inflation", INFLATION),
             ("nav.baseline", RIGID_WORLD),
+            ("bag", BAG),
+            ("bag.fields", BAG_FIELDS),
+            ("node", NODE),
+            ("node.fields", BAG_FIELDS),
+            ("node.qos", NODE_QOS),
+            ("node.qos.points", QOS),
+            ("node.qos.tf", QOS),
+            ("node.qos.tf_static", QOS),
+            ("node.qos.collision", QOS),
+            ("node.qos.costmap", QOS),
+            ("node.qos.te_cloud", QOS),
+            ("node.qos.status", QOS),
         ]
         .into_iter()
         .map(|(p, d)| (p.to_string(), d)),
@@ -958,6 +1226,8 @@ fn examples(which: Which) -> Result<Vec<(String, toml::Value)>> {
                 ("net.base_width".to_string(), value(4_u64)?),
                 ("net.levels".to_string(), value(2_u64)?),
                 ("net.convs_per_level".to_string(), value(1_u64)?),
+                ("bag.robot".to_string(), value(RobotBoxes::default())?),
+                ("node.robot".to_string(), value(RobotBoxes::default())?),
             ];
             v.extend(costmap("costmap")?);
             v

@@ -12,7 +12,8 @@ use trav_net::{
 use voxmap::FeatureSet;
 
 use trav_pipeline::data::{
-    CUBE_VOXELS, feature_names, feature_set_of, read_labelled_csv, read_labelled_csvs, score, tile,
+    CUBE_VOXELS, PREDICT_TILE_VOXELS, feature_names, feature_set_of, model_context,
+    read_labelled_csv, read_labelled_csvs, score, tile, tile_with_context,
 };
 
 /// Training cubes need this many voxels (as the online graph's training cubes: ≥ 100).
@@ -303,7 +304,13 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
     let names = model.members.first().map(|m| m.feature_names.clone());
     let set = feature_set_of(&names.unwrap_or_default(), &a.model)?;
     let voxels = read_labelled_csv(&a.data, &set, a.resolution)?;
-    let samples = tile(&voxels, &set, CUBE_VOXELS, 0, true);
+    // Scored as the pipeline predicts a map: tiles with the network's context, no seams.
+    let (context, stride) = model_context(&model);
+    let samples: Vec<Sample> =
+        tile_with_context(&voxels, &set, PREDICT_TILE_VOXELS, context, stride, true)
+            .into_iter()
+            .map(|t| t.sample)
+            .collect();
     let s = score(&model, &samples, a.threshold)?;
     println!(
         "{}",

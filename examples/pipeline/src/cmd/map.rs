@@ -1,4 +1,4 @@
-//! `map` and `bench map`: a whole recording into one map.
+//! `map` and `bench map`: a whole recording (or ROS 2 bag) into one map.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -9,13 +9,22 @@ use serde::Serialize;
 use voxmap::{FeatureName, FeatureSet, LayerConfig, VoxMapConfig, VoxelLabel, VoxelMap};
 
 use trav_pipeline::recording::{Recording, TimeAlignment, read_labels};
+use trav_pipeline::ros::BagConfig;
+use trav_pipeline::source::{Event, Source};
 
 /// `map`.
 #[derive(Args, Debug)]
 pub struct MapArgs {
     /// The recording directory (docs/reference/recording.md).
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    recording: Option<PathBuf>,
+    /// A ROS 2 bag instead of a recording: a `.mcap` file or a rosbag2 directory
+    /// (docs/reference/bags.md).
     #[arg(long)]
-    recording: PathBuf,
+    bag: Option<PathBuf>,
+    /// A `run` config whose `[bag]` section names the bag's topics, frames and fields.
+    #[arg(long, requires = "bag")]
+    config: Option<PathBuf>,
     /// Rays longer than this are truncated (free space only), metres.
     #[arg(long, default_value_t = 10.0)]
     max_range: f64,
@@ -40,8 +49,14 @@ enum Layers {
 #[derive(Args, Debug)]
 pub struct BenchMapArgs {
     /// The recording directory (docs/reference/recording.md).
+    #[arg(long, required_unless_present = "bag", conflicts_with = "bag")]
+    recording: Option<PathBuf>,
+    /// A ROS 2 bag instead of a recording (docs/reference/bags.md).
     #[arg(long)]
-    recording: PathBuf,
+    bag: Option<PathBuf>,
+    /// A `run` config whose `[bag]` section names the bag's topics, frames and fields.
+    #[arg(long, requires = "bag")]
+    config: Option<PathBuf>,
     /// Rays longer than this are truncated, metres.
     #[arg(long, default_value_t = 10.0)]
     max_range: f64,
@@ -74,7 +89,19 @@ pub fn map_config(
 
 /// Runs `map`.
 pub fn cmd_map(a: &MapArgs) -> Result<()> {
-    let summary = map_to_csv(&a.recording, &a.out, a.max_range, a.resolution, a.labels)?;
+    let summary = match (&a.recording, &a.bag) {
+        (_, Some(bag)) => {
+            if a.labels {
+                bail!(
+                    "--labels: a bag has no ground-truth labels (labels.csv is part of a recording)"
+                );
+            }
+            let config = super::bag::bag_config(a.config.as_deref())?;
+            map_bag_to_csv(bag, &config, &a.out, a.max_range, a.resolution)?
+        }
+        (Some(rec), None) => map_to_csv(rec, &a.out, a.max_range, a.resolution, a.labels)?,
+        (None, None) => bail!("--recording or --bag is required"),
+    };
     eprintln!(
         "{}: {} voxels from {} scans ({} bad points skipped)",
         a.out.display(),
@@ -152,6 +179,49 @@ pub fn map_to_csv(
     })
 }
 
+/// Maps every cloud of the bag `path` (every layer, rays deskewed into the fixed frame) and
+/// writes every voxel's features to the CSV `out`.
+///
+/// # Errors
+/// An unreadable or malformed bag, a bag lacking a topic or frame, an unwritable `out`.
+pub fn map_bag_to_csv(
+    path: &Path,
+    config: &BagConfig,
+    out: &Path,
+    max_range: f64,
+    resolution: f64,
+) -> Result<MapSummary> {
+    let mut source = super::bag::open_source(path, config)?;
+    let mut map = VoxelMap::new(map_config(max_range, resolution, LayerConfig::all(), 0)?)?;
+    let mut skipped = 0;
+    while let Some(event) = source.next_event()? {
+        if let Event::Sweep { rays, .. } = event {
+            skipped += map.integrate(&rays).skipped();
+        }
+    }
+    let stats = source.stats();
+    let voxels = map.voxels();
+    let set = FeatureSet::new(FeatureName::ALL.to_vec());
+    voxmap::write_voxel_csv(out, resolution, &voxels, &set, None)?;
+    Ok(MapSummary {
+        voxels: voxels.len(),
+        scans: stats.clouds,
+        skipped: skipped + stats.non_finite + stats.outside_tf,
+    })
+}
+
+/// Every sweep of a bag, read up front.
+fn bag_sweeps(path: &Path, config: &BagConfig) -> Result<Vec<Vec<voxmap::Ray>>> {
+    let mut source = super::bag::open_source(path, config)?;
+    let mut sweeps = Vec::new();
+    while let Some(event) = source.next_event()? {
+        if let Event::Sweep { rays, .. } = event {
+            sweeps.push(rays);
+        }
+    }
+    Ok(sweeps)
+}
+
 #[derive(Serialize)]
 struct BenchMapReport {
     rays: usize,
@@ -167,25 +237,32 @@ struct BenchMapReport {
 
 /// Runs `bench map` on `threads` integration threads (the global `--threads`; 0 = all cores).
 pub fn cmd_bench_map(a: &BenchMapArgs, threads: usize) -> Result<()> {
-    let rec = Recording::open(&a.recording)?;
     let layers = match a.layers {
         Layers::Occupancy => LayerConfig::occupancy_only(),
         Layers::All => LayerConfig::all(),
     };
     let mut map = VoxelMap::new(map_config(a.max_range, a.resolution, layers, threads)?)?;
     // Read every sweep first: only the integration is timed.
-    let sweeps = (0..rec.scans.len())
-        .map(|i| rec.sweep(i))
-        .collect::<Result<Vec<_>>>()?;
-    let mut alignment = TimeAlignment::default();
-    for (i, s) in sweeps.iter().enumerate() {
-        alignment.add(i, s);
-    }
-    alignment.check(&rec)?;
-    let rays: usize = sweeps.iter().map(|s| s.rays.len()).sum();
+    let sweeps: Vec<Vec<voxmap::Ray>> = match (&a.recording, &a.bag) {
+        (_, Some(bag)) => bag_sweeps(bag, &super::bag::bag_config(a.config.as_deref())?)?,
+        (Some(dir), None) => {
+            let rec = Recording::open(dir)?;
+            let sweeps = (0..rec.scans.len())
+                .map(|i| rec.sweep(i))
+                .collect::<Result<Vec<_>>>()?;
+            let mut alignment = TimeAlignment::default();
+            for (i, s) in sweeps.iter().enumerate() {
+                alignment.add(i, s);
+            }
+            alignment.check(&rec)?;
+            sweeps.into_iter().map(|s| s.rays).collect()
+        }
+        (None, None) => bail!("--recording or --bag is required"),
+    };
+    let rays: usize = sweeps.iter().map(Vec::len).sum();
     let t = Instant::now();
     for s in &sweeps {
-        map.integrate(&s.rays);
+        map.integrate(s);
     }
     let seconds = t.elapsed().as_secs_f64();
     let mem = map.memory();

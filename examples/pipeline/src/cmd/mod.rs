@@ -1,11 +1,16 @@
 //! One module per command of the command line (docs/reference/cli.md).
 
+pub mod bag;
 pub mod base_model;
 pub mod bench_conv;
+pub mod bench_nav;
 pub mod config;
 pub mod costmap;
 pub mod learn;
 pub mod map;
+#[cfg(feature = "ros2-node")]
+pub mod node;
+pub mod out_bag;
 pub mod predict;
 pub mod run;
 pub mod simulate;

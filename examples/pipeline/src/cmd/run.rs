@@ -5,8 +5,9 @@
 //! online learner every cycle period δt; it never waits for training. The learner trains in
 //! its own thread, time-budgeted, merging submissions that arrive while it is busy, and
 //! publishes weights; an evaluator thread scores every published model on the held-out set
-//! and saves it as the checkpoint. The graph is saved every cycle, so an interrupted run
-//! leaves the last complete graph and checkpoint on disk.
+//! and saves it as the checkpoint. The graph and the resume state (collision-map log, local map)
+//! are saved every cycle, every file atomically, so an interrupted run leaves the last complete
+//! graph and checkpoint on disk and `--resume` continues them (docs/reference/outputs.md).
 
 use std::ops::Range;
 use std::path::PathBuf;
@@ -26,7 +27,7 @@ use trav_net::{
     default_cpu_device,
 };
 use trav_pipeline::data::{
-    CUBE_VOXELS, LabelledVoxel, feature_names, read_labelled_csv, score, tile_indexed,
+    LabelledVoxel, PREDICT_TILE_VOXELS, feature_names, read_labelled_csv, score, tile_with_context,
 };
 use trav_pipeline::estimator::write_te_cloud;
 use trav_pipeline::frontend::{FrontEnd, Truth};
@@ -61,8 +62,18 @@ pub struct RunArgs {
     #[arg(long)]
     world_seed: Option<u64>,
     /// Replay this recording (docs/reference/recording.md) instead of running the simulator.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "bag")]
     recording: Option<PathBuf>,
+    /// Replay this ROS 2 bag (a `.mcap` file or a rosbag2 directory; topics, frames and
+    /// fields from the config's `[bag]`) instead of running the simulator
+    /// (docs/reference/bags.md).
+    #[arg(long)]
+    bag: Option<PathBuf>,
+    /// Also write the results as a ROS 2 bag (`.mcap`: a file, else a rosbag2 directory): the
+    /// final costmap (nav_msgs/msg/OccupancyGrid), the TE cloud (sensor_msgs/msg/PointCloud2)
+    /// and the robot's path (nav_msgs/msg/Path), docs/reference/bags.md.
+    #[arg(long)]
+    out_bag: Option<PathBuf>,
     /// A pre-trained model to start from (strategies bm1-*).
     #[arg(long)]
     pub(crate) base_model: Option<PathBuf>,
@@ -97,9 +108,10 @@ pub struct RunArgs {
     /// No progress output, no warnings and no summary line (report.json has everything).
     #[arg(long)]
     pub(crate) quiet: bool,
-    /// Resume an interrupted run: continue the graph `OUT/graph.og` and the checkpoint
-    /// `OUT/model` (as the base model, default strategy bm1-ca1), skipping the data up to the
-    /// graph's newest pose (the collision-map log and the local map start empty).
+    /// Resume an interrupted run: continue the graph `OUT/graph.og`, the collision-map log and
+    /// the local map saved with it (`OUT/resume-CYCLE.state`) and the checkpoint `OUT/model`
+    /// (as the base model, default strategy bm1-ca1), skipping the data handled before the
+    /// last graph cycle saved.
     #[arg(long)]
     pub(crate) resume: bool,
     /// Parameters (TOML; `trav-pipeline config` prints every key with its default and unit,
@@ -198,6 +210,7 @@ fn build_test_set(
     a: &RunArgs,
     config: &RunConfig,
     set: &FeatureSet,
+    (context, stride): (i32, i32),
     say: &dyn Fn(&str),
 ) -> Result<TestSet> {
     let t = Instant::now();
@@ -272,8 +285,13 @@ fn build_test_set(
     let mut scenes = Vec::with_capacity(parts.len());
     let mut traversable = 0;
     for (name, voxels, sources) in parts {
-        // Tiled per scene: scenes share coordinates.
-        let tiles = tile_indexed(&voxels, set, CUBE_VOXELS, 0, true);
+        // Tiled per scene (scenes share coordinates), each tile with the network's receptive
+        // radius of context: a voxel is scored as from one pass over its whole scene.
+        let tiles: Vec<(Sample, Vec<usize>)> =
+            tile_with_context(&voxels, set, PREDICT_TILE_VOXELS, context, stride, true)
+                .into_iter()
+                .map(|t| (t.sample, t.rows))
+                .collect();
         if tiles.iter().map(|(s, _)| s.labelled()).sum::<usize>() == 0 {
             bail!("the held-out test set ({name}) has no labelled voxel");
         }
@@ -309,7 +327,7 @@ fn build_test_set(
 }
 
 /// A model's scores on the held-out set: over all of it, by voxel source (simulator scenes),
-/// and by scene (empty for a single scene: the pooled scores are its). One prediction per cube.
+/// and by scene (empty for a single scene: the pooled scores are its). One prediction per tile.
 struct Evaluation {
     scores: trav_net::Scores,
     by_source: Vec<SourceErrors>,
@@ -394,7 +412,10 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             .map_or_else(|| "[nav]".to_string(), |p| p.display().to_string())
     })?;
     if a.test_scenes.unwrap_or(config.test.scenes) == 0 {
-        bail!("--test-scenes / test.scenes 0: must be at least 1");
+        match (a.test_scenes, &a.config) {
+            (None, Some(file)) => bail!("{}: test.scenes 0: must be at least 1", file.display()),
+            _ => bail!("--test-scenes / test.scenes 0: must be at least 1"),
+        }
     }
     super::check_output_dir(&a.out, "--out")?;
     let resumed = if a.resume {
@@ -413,6 +434,11 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         super::check_input_dir(dir, "--base-model", "model directory")?;
     }
     let saved_model = a.out.join("model");
+    if a.resume {
+        // A save killed between its renames leaves the previous model aside: put it back.
+        trav_net::recover_interrupted_save(&saved_model)
+            .with_context(|| format!("--resume {}", saved_model.display()))?;
+    }
     let base_model = match (&a.base_model, a.resume) {
         (Some(dir), _) => Some(dir.clone()),
         (None, true) if saved_model.is_dir() => Some(saved_model),
@@ -467,8 +493,9 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     // Ground truth of the training data, when it has one: only to report how good the
     // self-supervised labels are (never seen by training).
     let res = config.map.resolution;
-    let (mut source, truth): (Box<dyn Source>, Option<Truth>) = match &a.recording {
-        Some(dir) => {
+    let (mut source, truth): (Box<dyn Source>, Option<Truth>) = match (&a.recording, &a.bag) {
+        (_, Some(bag)) => (Box::new(super::bag::open_source(bag, &config.bag)?), None),
+        (Some(dir), None) => {
             let rec = Recording::open(dir)?;
             let labels = rec.dir.join("labels.csv");
             let truth = if labels.exists() {
@@ -479,7 +506,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             };
             (Box::new(ReplaySource::new(rec)), truth)
         }
-        None => {
+        (None, None) => {
             let src = SimSource::new(config.training_sim(a.scene, a.seed, a.minutes))?;
             let gt = src
                 .simulator()
@@ -493,9 +520,10 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
             (Box::new(src), Some(truth))
         }
     };
-    let source_name = match &a.recording {
-        Some(dir) => format!("recording {}", dir.display()),
-        None => {
+    let source_name = match (&a.recording, &a.bag) {
+        (_, Some(bag)) => format!("bag {}", bag.display()),
+        (Some(dir), None) => format!("recording {}", dir.display()),
+        (None, None) => {
             let c = config.training_sim(a.scene, a.seed, a.minutes);
             format!(
                 "synthetic {} seed {}{}, {:.0} x {:.0} m, {} min operator-guided",
@@ -514,7 +542,14 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         say("--no-test: no held-out set; the report has no scores");
         TestSet::none()
     } else {
-        let test = build_test_set(a, &config, &set, &say)?;
+        let context = base
+            .iter()
+            .map(|m| &m.config)
+            .chain([&config.online.net])
+            .fold((0, 1), |(r, s), c| {
+                (r.max(c.receptive_radius()), s.max(c.coarsest_stride()))
+            });
+        let test = build_test_set(a, &config, &set, context, &say)?;
         say(&format!(
             "test set: {} ({} labelled voxels, {} cubes, {:.1} s)",
             test.info.name, test.info.voxels, test.info.cubes, test.info.build_s
@@ -542,12 +577,17 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let base_model_copy = base.clone();
     let mut session = OnlineSession::new(session_config, base)?;
     if let Some(g) = resumed {
-        session.continue_graph(g)?;
+        let full = session.continue_checkpoint(&a.out, g)?;
         session.set_stream_start(t0);
         say(&format!(
-            "resuming: {} nodes, data after t = {:.1} s",
+            "resuming: {} nodes, data after t = {:.1} s{}",
             session.graph().nodes().len(),
-            session.graph().last_time().map_or(0.0, |t| t - t0)
+            session.graph().last_time().map_or(0.0, |t| t - t0),
+            if full {
+                ", with the collision-map log and the local map"
+            } else {
+                " (no resume state of this graph cycle: the collision-map log and the local map start empty)"
+            }
         ));
     }
     if let Some(t) = truth {
@@ -629,7 +669,8 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     ));
     let loop_start = Instant::now();
     let mut shown_cycles = 0;
-    session.run_source(&mut *source, |s, data_t| {
+    let mut source = super::out_bag::PoseTap::new(&mut *source, a.out_bag.is_some());
+    session.run_source(&mut source, |s, data_t| {
         if a.realtime {
             let ahead = data_t - loop_start.elapsed().as_secs_f64();
             if ahead > 0.0 {
@@ -694,6 +735,13 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let files = costmap.write_all(&a.out)?;
     let costmap_png =
         std::fs::read(&files.png).with_context(|| format!("{}", files.png.display()))?;
+    if let Some(path) = &a.out_bag {
+        let frame = match a.bag {
+            Some(_) => config.bag.fixed_frame.as_str(),
+            None => "odom",
+        };
+        super::out_bag::write_run_bag(path, frame, source.poses(), &te, res, &costmap)?;
+    }
     let top = top_view_png(&te, VoxelKey::from_point(&robot, res), 2)?;
     let outputs_s = t_out.elapsed().as_secs_f64();
     let t_nav = Instant::now();
@@ -788,6 +836,14 @@ fn navigation(
     let nav = &config.nav;
     if !nav.enabled || nav.goals == 0 {
         return None;
+    }
+    if let Some(bag) = &a.bag {
+        return Some(Navigation::Skipped {
+            skipped: format!(
+                "the input is a bag ({}): there is no simulator to drive",
+                bag.display()
+            ),
+        });
     }
     if let Some(dir) = &a.recording {
         return Some(Navigation::Skipped {

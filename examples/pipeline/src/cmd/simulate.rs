@@ -1,4 +1,5 @@
-//! `simulate`: operator-guided data collection in a synthetic scene, written as a recording.
+//! `simulate`: operator-guided data collection in a synthetic scene, written as a recording
+//! (or a ROS 2 bag).
 
 use std::path::{Path, PathBuf};
 
@@ -35,13 +36,70 @@ pub struct SimulateArgs {
     /// resolution` of `--config`, 0.1, the voxel size `map`, `train` and `run` use).
     #[arg(long)]
     resolution: Option<f64>,
-    /// Output recording directory: new or empty (see `--force`).
+    /// Output recording directory: new or empty (see `--force`). With `--format mcap`: a
+    /// `.mcap` file, or else a rosbag2 bag directory (new or empty).
     #[arg(long)]
     out: PathBuf,
+    /// What to write: `recording` (the PLY recording, docs/reference/recording.md) or `mcap`
+    /// (a ROS 2 bag without labels.csv, docs/reference/bags.md).
+    #[arg(long, value_enum, default_value_t = OutputFormat::Recording)]
+    format: OutputFormat,
     /// Replace `--out` if it already holds a recording (a directory with `recording.toml`);
     /// any other non-empty directory is never deleted.
     #[arg(long)]
     force: bool,
+}
+
+/// The output format of `simulate`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum OutputFormat {
+    /// The PLY recording.
+    Recording,
+    /// A ROS 2 bag (MCAP storage, CDR messages).
+    Mcap,
+}
+
+/// Checks that `out` can take a new bag; with `force`, removes a previous bag there (a
+/// `.mcap` file, or a directory with `metadata.yaml`).
+fn prepare_bag_out(out: &Path, force: bool) -> Result<()> {
+    if !out.exists() {
+        return Ok(());
+    }
+    let is_file = out
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    if is_file {
+        if !force {
+            bail!(
+                "--out {}: exists; pass --force to replace it",
+                out.display()
+            );
+        }
+        if !out.is_file() {
+            bail!("--out {}: is not a file", out.display());
+        }
+        return std::fs::remove_file(out)
+            .with_context(|| format!("--out {}: cannot remove the old bag", out.display()));
+    }
+    if !out.is_dir() {
+        bail!("--out {}: is a file, not a directory", out.display());
+    }
+    let empty = std::fs::read_dir(out)
+        .with_context(|| format!("--out {}: cannot list", out.display()))?
+        .next()
+        .is_none();
+    if empty {
+        return Ok(());
+    }
+    if force && out.join("metadata.yaml").is_file() {
+        return std::fs::remove_dir_all(out)
+            .with_context(|| format!("--out {}: cannot remove the old bag", out.display()));
+    }
+    bail!(
+        "--out {}: not empty; a bag directory is written into a new or empty directory (--force \
+         replaces a bag directory, one with metadata.yaml)",
+        out.display()
+    )
 }
 
 /// Runs `simulate`.
@@ -60,12 +118,24 @@ pub fn cmd_simulate(a: &SimulateArgs) -> Result<()> {
     if !(resolution.is_finite() && resolution > 0.0) {
         bail!("--resolution {resolution}: must be a positive number of metres");
     }
-    prepare_out(&a.out, a.force)?;
     let mut sim = config.training_sim(a.scene, a.seed, a.minutes);
     sim.label_resolution = resolution;
-    let summary = trav_pipeline::recording::write_simulation(&sim, &a.out)
-        .with_context(|| a.out.display().to_string())?;
-    let bytes = dir_bytes(&a.out);
+    let summary = match a.format {
+        OutputFormat::Recording => {
+            prepare_out(&a.out, a.force)?;
+            trav_pipeline::recording::write_simulation(&sim, &a.out)
+                .with_context(|| a.out.display().to_string())?
+        }
+        OutputFormat::Mcap => {
+            prepare_bag_out(&a.out, a.force)?;
+            trav_pipeline::ros::write_simulation_bag(&sim, &a.out)?
+        }
+    };
+    let bytes = if a.out.is_file() {
+        std::fs::metadata(&a.out).map_or(0, |m| m.len())
+    } else {
+        dir_bytes(&a.out)
+    };
     eprintln!(
         "{}: {} sweeps, {} points, {} pose samples, {} collision events, {:.1} m driven, {} labelled voxels; {} written",
         a.out.display(),

@@ -96,6 +96,11 @@ pub struct NavConfig {
     pub geometric: bool,
     /// The geometric baseline's parameters.
     pub baseline: RigidWorldConfig,
+    /// A goal is *vegetation-blocked* when the ground truth's shortest rigid-world route to it
+    /// (every object in the baseline's height band an obstacle, vegetation included) is
+    /// missing or longer than this times its shortest traversable route (only what stops the
+    /// robot an obstacle); other reachable goals are *open* (the report counts them apart).
+    pub vegetation_detour_ratio: f64,
 }
 
 impl Default for NavConfig {
@@ -138,6 +143,7 @@ impl Default for NavConfig {
             learned: true,
             geometric: true,
             baseline: RigidWorldConfig::default(),
+            vegetation_detour_ratio: 1.5,
         }
     }
 }
@@ -223,6 +229,12 @@ impl NavConfig {
         if let Some(n) = self.lidar_columns {
             check(n > 0, "lidar_columns", n, "must be >= 1")?;
         }
+        check(
+            self.vegetation_detour_ratio.is_finite() && self.vegetation_detour_ratio >= 1.0,
+            "vegetation_detour_ratio",
+            self.vegetation_detour_ratio,
+            "must be a number >= 1",
+        )?;
         let b = &self.baseline;
         check(
             b.clearance_height_m.is_finite() && b.clearance_height_m > b.step_height_m,

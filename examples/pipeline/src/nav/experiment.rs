@@ -17,6 +17,7 @@ use trav_pipeline::Estimator;
 use trav_pipeline::estimator::map_voxels;
 use trav_pipeline::recording::RobotBoxes;
 
+use super::routes::{LegRoutes, RouteParams, TruthGrid};
 use super::{Failure, GoalRow, NavConfig, NavReport, NavTotals, SourceRun};
 
 /// Where p(TR) comes from.
@@ -505,6 +506,7 @@ impl GoalDrive {
             goal: index,
             target: self.goal,
             straight_m: distance(self.from, self.goal),
+            kind: None,
             success: outcome == Outcome::Reached,
             time_s: robot.sim.time() - self.t0,
             distance_m: robot.sim.distance_driven() - self.d0,
@@ -569,6 +571,7 @@ pub fn run_source(
         collisions: rows.iter().map(|r| r.collisions).sum(),
         wall_s: wall.elapsed().as_secs_f64(),
         estimate_s: robot.estimate_s,
+        by_kind: Default::default(),
     };
     Ok(SourceRun {
         source: source.name().to_string(),
@@ -577,9 +580,40 @@ pub fn run_source(
     })
 }
 
-/// The navigation experiment: goals sampled with `seed` (see [`sample_goals`]), then the
-/// learned source (when `learned` is given and `config.learned`) and the geometric baseline
-/// (when `config.geometric`), each from the scene's start through the same goals.
+/// The ground truth's routes of each leg start → goals[0] → goals[1] … on the setup's scene
+/// ([`TruthGrid`] at the map's resolution, the robot box's half width as radius, the
+/// baseline's height band, [`NavConfig::vegetation_detour_ratio`]).
+pub fn classify_legs(setup: &NavSetup, config: &NavConfig, goals: &[[f64; 2]]) -> Vec<LegRoutes> {
+    let b = &setup.sim.robot.robot_box;
+    let grid = TruthGrid::new(
+        &setup.scene,
+        RouteParams {
+            resolution: setup.map.resolution,
+            robot_radius_m: 0.5 * (b.max.y - b.min.y),
+            band_m: [
+                config.baseline.step_height_m,
+                config.baseline.clearance_height_m,
+            ],
+            detour_ratio: config.vegetation_detour_ratio,
+        },
+    );
+    let start = setup.scene.start().translation.vector;
+    let mut from = Point2::new(start.x, start.y);
+    goals
+        .iter()
+        .map(|g| {
+            let to = Point2::new(g[0], g[1]);
+            let legs = grid.classify(&from, &to);
+            from = to;
+            legs
+        })
+        .collect()
+}
+
+/// The navigation experiment: goals sampled with `seed` (see [`sample_goals`]) and classified
+/// by the ground truth ([`classify_legs`]), then the learned source (when `learned` is given
+/// and `config.learned`) and the geometric baseline (when `config.geometric`), each from the
+/// scene's start through the same goals.
 pub fn navigate(
     setup: &NavSetup,
     learned: Option<&Estimator>,
@@ -593,10 +627,12 @@ pub fn navigate(
     let start = setup.scene.start().translation;
     let (sx, sy) = (start.x, start.y);
     let mut sources = Vec::new();
+    let legs = classify_legs(setup, config, &goals);
     if goals.is_empty() {
         return Ok(NavReport {
             start: [sx, sy],
             goals,
+            legs,
             sources,
             config: config.clone(),
         });
@@ -614,7 +650,11 @@ pub fn navigate(
             goals.len(),
             source.name()
         ));
-        let run = run_source(setup, source, &goals, config)?;
+        let mut run = run_source(setup, source, &goals, config)?;
+        for (row, leg) in run.goals.iter_mut().zip(&legs) {
+            row.kind = Some(leg.kind);
+        }
+        run.totals.tally_kinds(&run.goals);
         say(&format!(
             "  {}: {}/{} goals, {:.0} s, {:.1} m, {} collisions ({:.0} s wall)",
             run.source,
@@ -630,6 +670,7 @@ pub fn navigate(
     Ok(NavReport {
         start: [sx, sy],
         goals,
+        legs,
         sources,
         config: config.clone(),
     })

@@ -60,9 +60,10 @@
 mod config;
 mod experiment;
 mod report;
+pub mod routes;
 
 pub use config::NavConfig;
-pub use experiment::{NavSetup, navigate};
+pub use experiment::{NavSetup, navigate, sample_goals};
 pub use report::{Failure, GoalRow, NavReport, NavTotals, Navigation, SourceRun};
 
 #[cfg(test)]
@@ -145,6 +146,94 @@ mod tests {
 
     fn straight(a: [f64; 2], b: [f64; 2]) -> f64 {
         (a[0] - b[0]).hypot(a[1] - b[1])
+    }
+
+    /// A grass patch (TR, permeable) as an axis-aligned box on the ground.
+    fn grass(min: [f64; 2], max: [f64; 2], height: f64) -> SceneObject {
+        SceneObject {
+            kind: ObjectKind::Grass,
+            material: Material::Grass,
+            label: Traversability::Traversable,
+            extinction: Some(8.0),
+            ..wall(min, max, height)
+        }
+    }
+
+    fn truth(scene: &Scene) -> routes::TruthGrid {
+        routes::TruthGrid::new(
+            scene,
+            routes::RouteParams {
+                resolution: 0.1,
+                robot_radius_m: 0.35,
+                band_m: [0.15, 1.4],
+                detour_ratio: 1.5,
+            },
+        )
+    }
+
+    #[test]
+    fn ground_truth_routes_in_the_open_are_octile_distances() {
+        let g = truth(&scene(vec![]));
+        // Cell centres 10 m apart along x: 100 straight moves.
+        let a = g
+            .route_m(&Point2::new(-4.95, 0.05), &Point2::new(5.05, 0.05), true)
+            .unwrap();
+        assert!((a - 10.0).abs() < 1e-9, "{a}");
+        // 60 diagonal moves and 40 straight ones: 60·√2·0.1 + 4 (the integer √2 ≈ 1.414).
+        let b = g
+            .route_m(&Point2::new(-4.95, -2.95), &Point2::new(5.05, 3.05), false)
+            .unwrap();
+        assert!((b - (6.0 * 1.414 + 4.0)).abs() < 1e-9, "{b}");
+        let legs = g.classify(&Point2::new(0.0, 0.0), &Point2::new(6.0, 0.0));
+        assert_eq!(legs.kind, routes::GoalKind::Open);
+    }
+
+    #[test]
+    fn a_wall_of_grass_makes_a_goal_vegetation_blocked() {
+        // Grass 0.5 m high across the whole scene between start and goal.
+        let s = scene(vec![grass([2.0, -10.0], [3.0, 10.0], 0.5)]);
+        let g = truth(&s);
+        let legs = g.classify(&Point2::new(0.0, 0.0), &Point2::new(6.0, 0.0));
+        assert_eq!(legs.kind, routes::GoalKind::VegetationBlocked, "{legs:?}");
+        assert_eq!(legs.rigid_m, None);
+        // In the grass: blocked for the rigid-world view only; 0.25 m in front of it (within
+        // the 0.35 m robot radius) too, 0.55 m in front free.
+        for (x, rigid) in [(2.5, true), (1.75, true), (1.45, false)] {
+            assert_eq!(g.is_blocked(&Point2::new(x, 0.0), true), rigid, "x {x}");
+            assert!(!g.is_blocked(&Point2::new(x, 0.0), false), "x {x}");
+        }
+        let t = legs.traversable_m.unwrap();
+        assert!((t - 6.0).abs() < 0.11, "{t}");
+        // Grass lower than the band is no obstacle to either view.
+        let low = truth(&scene(vec![grass([2.0, -10.0], [3.0, 10.0], 0.1)]));
+        let legs = low.classify(&Point2::new(0.0, 0.0), &Point2::new(6.0, 0.0));
+        assert_eq!(legs.kind, routes::GoalKind::Open, "{legs:?}");
+        // A gap at the far end: a route exists, but at more than 1.5 times the length.
+        let far_gap = truth(&scene(vec![grass([2.0, -10.0], [3.0, 8.0], 0.5)]));
+        let legs = far_gap.classify(&Point2::new(0.0, 0.0), &Point2::new(6.0, 0.0));
+        assert_eq!(legs.kind, routes::GoalKind::VegetationBlocked, "{legs:?}");
+        assert!(legs.rigid_m.unwrap() > 1.5 * legs.traversable_m.unwrap());
+    }
+
+    #[test]
+    fn a_trunk_row_with_a_gap_is_open_and_a_ring_is_unreachable() {
+        // Trunks every 0.6 m along x = 3 (radius 0.15: 0.3 m between them, narrower than the
+        // 0.7 m robot), except a 1.5 m gap around y = 0.
+        let row: Vec<SceneObject> = (-16..=16)
+            .map(|i| f64::from(i) * 0.6)
+            .filter(|y| y.abs() > 0.9)
+            .map(|y| trunk(3.0, y, 0.15))
+            .collect();
+        let g = truth(&scene(row.clone()));
+        let legs = g.classify(&Point2::new(0.0, 0.0), &Point2::new(6.0, 0.0));
+        assert_eq!(legs.kind, routes::GoalKind::Open, "{legs:?}");
+        let (r, t) = (legs.rigid_m.unwrap(), legs.traversable_m.unwrap());
+        assert!((r - t).abs() < 1e-9 && (t - 6.0).abs() < 0.11, "{legs:?}");
+        // Without the gap: no route in either view; the goal is unreachable.
+        let mut closed = row;
+        closed.extend([-0.6, 0.0, 0.6].map(|y| trunk(3.0, y, 0.15)));
+        let legs = truth(&scene(closed)).classify(&Point2::new(0.0, 0.0), &Point2::new(6.0, 0.0));
+        assert_eq!(legs.kind, routes::GoalKind::Unreachable, "{legs:?}");
     }
 
     #[test]
@@ -332,6 +421,7 @@ mod tests {
             goal,
             target: [1.0, 2.0],
             straight_m: 3.0,
+            kind: Some(routes::GoalKind::Open),
             success,
             time_s: 4.0,
             distance_m: 5.0,
@@ -346,6 +436,7 @@ mod tests {
         let nav = Navigation::Done(Box::new(NavReport {
             start: [0.0, 0.0],
             goals: vec![[1.0, 2.0], [0.0, 0.0]],
+            legs: vec![],
             sources: vec![SourceRun {
                 source: "geometric".into(),
                 goals: vec![row(0, true), row(1, false)],

@@ -1,8 +1,11 @@
 //! What the navigation experiment reports: per goal, per cost source, and the HTML table.
 
+use std::collections::BTreeMap;
+
 use serde::Serialize;
 
 use super::NavConfig;
+use super::routes::{GoalKind, LegRoutes};
 
 /// Why a goal failed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -28,6 +31,9 @@ pub struct GoalRow {
     pub target: [f64; 2],
     /// Straight-line distance from where the robot started this goal, metres.
     pub straight_m: f64,
+    /// The ground truth's class of the leg from the previous goal (the start first) to this
+    /// one (`None` when the experiment was not given the scene's routes).
+    pub kind: Option<GoalKind>,
     /// Reached within the tolerance.
     pub success: bool,
     /// Sim time spent on this goal, seconds.
@@ -67,6 +73,35 @@ pub struct NavTotals {
     pub wall_s: f64,
     /// Wall time of the p(TR) estimates (model inference or the geometric rule), seconds.
     pub estimate_s: f64,
+    /// Goals and successes by the ground truth's class of their leg (`vegetation_blocked`,
+    /// `open`, `unreachable`; empty when the goals were not classified).
+    pub by_kind: BTreeMap<String, KindTotals>,
+}
+
+/// Goals of one class and what came of them.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct KindTotals {
+    /// Goals attempted.
+    pub goals: usize,
+    /// Goals reached.
+    pub reached: usize,
+    /// Collisions.
+    pub collisions: usize,
+}
+
+impl NavTotals {
+    /// Fills [`NavTotals::by_kind`] from the rows' kinds.
+    pub fn tally_kinds(&mut self, rows: &[GoalRow]) {
+        self.by_kind.clear();
+        for r in rows {
+            if let Some(k) = r.kind {
+                let t = self.by_kind.entry(k.name().to_string()).or_default();
+                t.goals += 1;
+                t.reached += usize::from(r.success);
+                t.collisions += r.collisions;
+            }
+        }
+    }
 }
 
 /// The run of one cost source.
@@ -87,6 +122,9 @@ pub struct NavReport {
     pub start: [f64; 2],
     /// The goals, in order.
     pub goals: Vec<[f64; 2]>,
+    /// The ground truth's routes of each leg (from the previous goal, the start first), in
+    /// goal order.
+    pub legs: Vec<LegRoutes>,
     /// One run per cost source.
     pub sources: Vec<SourceRun>,
     /// The configuration.
@@ -149,7 +187,7 @@ impl Navigation {
                 .join(", ")
         );
         h.push_str(
-            "<table><tr><th>costmap</th><th>goal</th><th>straight (m)</th><th>success</th>\
+            "<table><tr><th>costmap</th><th>goal</th><th>kind</th><th>straight (m)</th><th>success</th>\
              <th>time (s)</th><th>distance (m)</th><th>collisions</th><th>replans</th>\
              <th>failure</th></tr>",
         );
@@ -157,9 +195,10 @@ impl Navigation {
             for g in &s.goals {
                 let _ = write!(
                     h,
-                    "<tr><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
                     s.source,
                     g.goal,
+                    g.kind.map_or("", |k| k.name()),
                     g.straight_m,
                     if g.success { "yes" } else { "no" },
                     g.time_s,
@@ -172,8 +211,19 @@ impl Navigation {
             let t = &s.totals;
             let _ = write!(
                 h,
-                "<tr><th>{}</th><th>all</th><th></th><th>{}/{}</th><th>{:.1}</th><th>{:.1}</th><th>{}</th><th></th><th>{:.0} s wall</th></tr>",
-                s.source, t.reached, t.goals, t.time_s, t.distance_m, t.collisions, t.wall_s
+                "<tr><th>{}</th><th>all</th><th>{}</th><th></th><th>{}/{}</th><th>{:.1}</th><th>{:.1}</th><th>{}</th><th></th><th>{:.0} s wall</th></tr>",
+                s.source,
+                t.by_kind
+                    .iter()
+                    .map(|(k, v)| format!("{k} {}/{}", v.reached, v.goals))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+                t.reached,
+                t.goals,
+                t.time_s,
+                t.distance_m,
+                t.collisions,
+                t.wall_s
             );
         }
         h.push_str("</table>");
