@@ -18,7 +18,7 @@ use rustdds::no_key::{DataReader, DataWriter, Decode, DefaultDecoder, Deserializ
 use rustdds::policy;
 use rustdds::{
     DomainParticipant, DomainParticipantBuilder, QosPolicies, QosPolicyBuilder,
-    RepresentationIdentifier, TopicDescription, TopicKind,
+    RepresentationIdentifier, Topic, TopicDescription, TopicKind,
 };
 
 pub use rustdds;
@@ -152,20 +152,30 @@ pub fn writer(
     qos: &QosConfig,
 ) -> Result<Writer> {
     let q = qos_policies(qos);
-    let topic = participant
-        .create_topic(
-            dds_topic.to_string(),
-            dds_type_name(ros_type),
-            &q,
-            TopicKind::NoKey,
-        )
-        .map_err(|e| anyhow!("topic {dds_topic}: {e:?}"))?;
+    let topic = topic(participant, dds_topic, ros_type, &q)?;
     let publisher = participant
         .create_publisher(&q)
         .map_err(|e| anyhow!("publisher of {dds_topic}: {e:?}"))?;
     publisher
         .create_datawriter_no_key::<CdrMessage, CdrAdapter>(&topic, Some(q))
         .map_err(|e| anyhow!("writer of {dds_topic}: {e:?}"))
+}
+
+/// The DDS topic `dds_topic` (`rt/…`) of the ROS 2 type `ros_type` (`pkg/msg/Type`), keyless.
+fn topic(
+    participant: &DomainParticipant,
+    dds_topic: &str,
+    ros_type: &str,
+    q: &QosPolicies,
+) -> Result<Topic> {
+    participant
+        .create_topic(
+            dds_topic.to_string(),
+            dds_type_name(ros_type),
+            q,
+            TopicKind::NoKey,
+        )
+        .map_err(|e| anyhow!("topic {dds_topic}: {e:?}"))
 }
 
 /// A reader of the ROS 2 topic `dds_topic` (`rt/…`) of type `ros_type` (`pkg/msg/Type`).
@@ -179,14 +189,7 @@ pub fn reader(
     qos: &QosConfig,
 ) -> Result<Reader> {
     let q = qos_policies(qos);
-    let topic = participant
-        .create_topic(
-            dds_topic.to_string(),
-            dds_type_name(ros_type),
-            &q,
-            TopicKind::NoKey,
-        )
-        .map_err(|e| anyhow!("topic {dds_topic}: {e:?}"))?;
+    let topic = topic(participant, dds_topic, ros_type, &q)?;
     let subscriber = participant
         .create_subscriber(&q)
         .map_err(|e| anyhow!("subscriber of {dds_topic}: {e:?}"))?;
