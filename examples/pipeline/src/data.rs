@@ -334,11 +334,16 @@ fn context_tiles<'a>(
 /// The context a model's predictions need ([`tile_with_context`]): the largest receptive
 /// radius and coarsest stride of its members.
 pub fn model_context(model: &Ensemble) -> (i32, i32) {
-    model.members.iter().fold((0, 1), |(r, s), m| {
-        (
-            r.max(m.config.receptive_radius()),
-            s.max(m.config.coarsest_stride()),
-        )
+    networks_context(model.members.iter().map(|m| &m.config))
+}
+
+/// The context `(radius, stride)` that serves every one of `networks`: the largest receptive
+/// radius and the coarsest stride (`(0, 1)` for none).
+pub fn networks_context<'a>(
+    networks: impl IntoIterator<Item = &'a trav_net::TravNetConfig>,
+) -> (i32, i32) {
+    networks.into_iter().fold((0, 1), |(r, s), c| {
+        (r.max(c.receptive_radius()), s.max(c.coarsest_stride()))
     })
 }
 

@@ -27,7 +27,8 @@ use trav_net::{
     default_cpu_device,
 };
 use trav_pipeline::data::{
-    LabelledVoxel, PREDICT_TILE_VOXELS, feature_names, read_labelled_csv, score, tile_with_context,
+    LabelledVoxel, PREDICT_TILE_VOXELS, feature_names, networks_context, read_labelled_csv, score,
+    tile_with_context,
 };
 use trav_pipeline::estimator::write_te_cloud;
 use trav_pipeline::frontend::{FrontEnd, Truth};
@@ -542,13 +543,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         say("--no-test: no held-out set; the report has no scores");
         TestSet::none()
     } else {
-        let context = base
-            .iter()
-            .map(|m| &m.config)
-            .chain([&config.online.net])
-            .fold((0, 1), |(r, s), c| {
-                (r.max(c.receptive_radius()), s.max(c.coarsest_stride()))
-            });
+        let context = networks_context(base.iter().map(|m| &m.config).chain([&config.online.net]));
         let test = build_test_set(a, &config, &set, context, &say)?;
         say(&format!(
             "test set: {} ({} labelled voxels, {} cubes, {:.1} s)",
