@@ -227,9 +227,12 @@ fn bench_update(c: &mut Criterion) {
             let mut g = s.graph.clone();
             g.update(&s.batch).expect("update");
             let set = FeatureSet::ohm();
-            eprintln!("samples after 8 min: {}", g.samples(&set).len());
+            eprintln!(
+                "samples after 8 min: {}",
+                g.samples(&set).expect("samples").len()
+            );
             c.bench_function("samples_ohm_after_8_min", |b| {
-                b.iter(|| g.samples(&set).len())
+                b.iter(|| g.samples(&set).expect("samples").len())
             });
         }
     }

@@ -11,6 +11,9 @@ use voxmap::{FeatureName, Voxel, VoxelKey};
 use crate::batch::{MapBatch, RESOLUTION_TOLERANCE};
 use crate::config::{OGraphConfig, VoxelFilter};
 use crate::error::{OGraphError, Result};
+use crate::spill::tile_of;
+#[cfg(feature = "persistence")]
+use crate::spill::{MemoryBudget, Spill, tile_columns};
 
 /// Identifier of a node: its index in creation (time) order.
 pub type NodeId = u32;
@@ -77,8 +80,25 @@ pub struct UpdateReport {
     pub outside: usize,
     /// Voxels in the graph after the update.
     pub voxels: usize,
+    /// Tiles read back from the spill file because the update reached them (memory budget).
+    pub reloaded_tiles: usize,
     /// Wall time of the update, seconds.
     pub seconds: f64,
+}
+
+/// What [`OGraph::evict_to_budget`] did.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct EvictionReport {
+    /// Tiles dropped from memory.
+    pub evicted_tiles: usize,
+    /// Of which written to the spill file (the others' records were still current).
+    pub written_tiles: usize,
+    /// Voxels dropped from memory.
+    pub evicted_voxels: usize,
+    /// [`GraphMemory::bytes`] before.
+    pub bytes_before: usize,
+    /// [`GraphMemory::bytes`] after.
+    pub bytes_after: usize,
 }
 
 /// Memory held by the graph.
@@ -88,12 +108,16 @@ pub struct GraphMemory {
     pub nodes: usize,
     /// Edges.
     pub edges: usize,
-    /// Distinct voxels stored.
+    /// Distinct voxels stored (in memory and evicted).
     pub voxels: usize,
-    /// Voxel columns (distinct `(x, y)`) stored.
+    /// Voxel columns (distinct `(x, y)`) stored (in memory and evicted).
     pub columns: usize,
-    /// Approximate bytes held (allocations counted at capacity).
+    /// Approximate bytes held in memory (allocations counted at capacity).
     pub bytes: usize,
+    /// Voxels evicted to the spill file (memory budget; 0 without one).
+    pub evicted_voxels: usize,
+    /// Bytes of the evicted voxels' records in the spill file.
+    pub evicted_bytes: u64,
 }
 
 /// A grid hash of node positions in the horizontal plane: finding the nodes near a point
@@ -139,6 +163,30 @@ impl NodeGrid {
     }
 }
 
+/// The voxel at height `z` of a column.
+fn find_z(col: &Column, z: i32) -> Option<&GraphVoxel> {
+    col.binary_search_by_key(&z, |(vz, _)| *vz)
+        .ok()
+        .map(|i| &col[i].1)
+}
+
+/// `set` grown by `k` in both horizontal directions (Chebyshev distance), one axis at a time.
+pub(crate) fn dilate(set: &FxHashSet<[i32; 2]>, k: i32) -> FxHashSet<[i32; 2]> {
+    let mut along_x = FxHashSet::default();
+    for c in set {
+        for d in -k..=k {
+            along_x.insert([c[0] + d, c[1]]);
+        }
+    }
+    let mut out = FxHashSet::default();
+    for c in &along_x {
+        for d in -k..=k {
+            out.insert([c[0], c[1] + d]);
+        }
+    }
+    out
+}
+
 /// The online data graph (paper §III-D): nodes at key poses at least `d_node` apart, edges in
 /// trajectory order, and the sparse submap of every node: the voxels in its padded cylinder,
 /// with all their layers, collision probability and observed flag.
@@ -167,7 +215,7 @@ impl NodeGrid {
 /// let batch = MapBatch::new(0.1, 4.0, vec![(key, voxel)], poses)?;
 /// let report = graph.update(&batch)?;
 /// assert_eq!(report.new_nodes, 5); // at x = 0, 0.5, 1.0, 1.5, 2.0
-/// assert_eq!(graph.get(&key).unwrap().label, Label::Traversable);
+/// assert_eq!(graph.get(&key)?.unwrap().label, Label::Traversable);
 /// assert_eq!(graph.submap(0)?.len(), 1);
 /// # Ok::<(), ograph::OGraphError>(())
 /// ```
@@ -183,12 +231,19 @@ pub struct OGraph {
     pub(crate) last_time: Option<f64>,
     grid: NodeGrid,
     /// Unlabelled voxels that object-level growth labels NTR (derived from the stored voxels
-    /// and `ntr_growth_m`, recomputed after every change).
+    /// and `ntr_growth_m`, recomputed around every change).
     grown: FxHashSet<VoxelKey>,
+    /// The last cycle that wrote into each tile of columns (the eviction order; tiles of a
+    /// loaded graph are absent: cycle 0).
+    tile_cycle: FxHashMap<[i32; 2], u64>,
+    /// The spill file and the evicted tiles, with a memory budget.
+    #[cfg(feature = "persistence")]
+    pub(crate) spill: Option<Spill>,
 }
 
 impl PartialEq for OGraph {
-    /// Equal content (the spatial index is derived from the nodes).
+    /// Equal content, whether in memory or evicted (the spatial index is derived from the
+    /// nodes); a spill file that cannot be read makes the graphs unequal.
     fn eq(&self, other: &Self) -> bool {
         self.config == other.config
             && self.nodes == other.nodes
@@ -197,7 +252,11 @@ impl PartialEq for OGraph {
             && self.cycle == other.cycle
             && self.last_node == other.last_node
             && self.last_time == other.last_time
-            && self.columns == other.columns
+            && if self.has_evicted() || other.has_evicted() {
+                matches!((self.voxels(), other.voxels()), (Ok(a), Ok(b)) if a == b)
+            } else {
+                self.columns == other.columns
+            }
     }
 }
 
@@ -220,6 +279,9 @@ impl OGraph {
             last_time: None,
             grid: NodeGrid::new(cell),
             grown: FxHashSet::default(),
+            tile_cycle: FxHashMap::default(),
+            #[cfg(feature = "persistence")]
+            spill: None,
         })
     }
 
@@ -275,6 +337,8 @@ impl OGraph {
             ..self.config.clone()
         };
         config.validate()?;
+        // Growth over the whole graph reads every voxel: evicted tiles come back first.
+        self.reload_all()?;
         self.config = config;
         self.grown = self.grow_ntr();
         Ok(())
@@ -283,11 +347,14 @@ impl OGraph {
     /// The label a voxel trains with: its stored label, or NTR where object-level growth
     /// ([`OGraphConfig::ntr_growth_m`]) reaches an unlabelled voxel; `Unlabelled` for a key the
     /// graph does not store.
-    pub fn training_label(&self, key: &VoxelKey) -> Label {
-        match self.get(key) {
-            Some(v) => self.training_label_of(key, v),
+    ///
+    /// # Errors
+    /// [`OGraphError::Io`] if an evicted voxel cannot be read back.
+    pub fn training_label(&self, key: &VoxelKey) -> Result<Label> {
+        Ok(match self.get(key)? {
+            Some(v) => self.training_label_of(key, &v),
             None => Label::Unlabelled,
-        }
+        })
     }
 
     /// Number of unlabelled voxels that object-level growth labels NTR.
@@ -296,7 +363,7 @@ impl OGraph {
     }
 
     /// [`training_label`](Self::training_label) of a stored voxel already at hand (`v` is the
-    /// voxel of `key`, e.g. from [`iter_voxels`](Self::iter_voxels)): no lookup.
+    /// voxel of `key`, e.g. from [`for_each_voxel_unsorted`](Self::for_each_voxel_unsorted)): no lookup.
     pub fn training_label_of(&self, key: &VoxelKey, v: &GraphVoxel) -> Label {
         if v.label == Label::Unlabelled && self.grown.contains(key) {
             Label::NonTraversable
@@ -311,9 +378,36 @@ impl OGraph {
     /// (26-neighbourhood).
     fn grow_ntr(&self) -> FxHashSet<VoxelKey> {
         let mut grown = FxHashSet::default();
+        let mut seeds: Vec<VoxelKey> = self
+            .iter_resident()
+            .filter(|(_, v)| Self::is_growth_seed(v))
+            .map(|(k, _)| k)
+            .collect();
+        seeds.sort_unstable();
+        self.grow_from(&seeds, &mut grown);
+        grown
+    }
+
+    /// Whether growth starts from `v`: an NTR voxel with returns.
+    fn is_growth_seed(v: &GraphVoxel) -> bool {
+        v.label == Label::NonTraversable && VoxelFilter::WithReturns.keeps(&v.voxel)
+    }
+
+    /// NTR growth's reach in whole voxels (0: off).
+    fn growth_reach_voxels(&self) -> i32 {
         let reach = self.config.ntr_growth_m / self.config.resolution;
         if reach <= 0.0 {
-            return grown;
+            0
+        } else {
+            (reach + 1e-6).ceil() as i32
+        }
+    }
+
+    /// Adds to `grown` every voxel growth reaches from `seeds` (resident voxels only).
+    fn grow_from(&self, seeds: &[VoxelKey], grown: &mut FxHashSet<VoxelKey>) {
+        let reach = self.config.ntr_growth_m / self.config.resolution;
+        if reach <= 0.0 {
+            return;
         }
         // In voxel units; the tolerance keeps a distance of exactly `ntr_growth_m` inside
         // (0.3 / 0.1 is 2.9999999999999996 in floating point).
@@ -322,15 +416,9 @@ impl OGraph {
         let max_perm = self.config.ntr_growth_max_permeability;
         let solid =
             |v: &GraphVoxel| f64::from(v.voxel.feature(FeatureName::Permeability)) <= max_perm;
-        let mut seeds: Vec<VoxelKey> = self
-            .iter_voxels()
-            .filter(|(_, v)| v.label == Label::NonTraversable && returns(v))
-            .map(|(k, _)| k)
-            .collect();
-        seeds.sort_unstable();
         let mut seen: FxHashSet<VoxelKey> = FxHashSet::default();
         let mut stack: Vec<VoxelKey> = Vec::new();
-        for seed in seeds {
+        for &seed in seeds {
             seen.clear();
             stack.clear();
             stack.push(seed);
@@ -344,7 +432,7 @@ impl OGraph {
                             if d[2] < 0 || d2 > r2 || seen.contains(&n) {
                                 continue;
                             }
-                            let Some(v) = self.get(&n) else {
+                            let Some(v) = self.get_resident(&n) else {
                                 continue;
                             };
                             if v.label != Label::Unlabelled || !returns(v) || !solid(v) {
@@ -358,7 +446,37 @@ impl OGraph {
                 }
             }
         }
-        grown
+    }
+
+    /// Recomputes growth after an update wrote into the columns `changed`: the same set as a
+    /// recomputation over the whole graph ([`grow_ntr`](Self::grow_ntr)), at a cost
+    /// proportional to the change. Growth never leaves the ball of radius `R` (the reach)
+    /// around its seed, so a voxel's grown state depends only on voxels within `2R` of it:
+    /// the grown voxels within `2R` of a change are dropped and grown again from every seed
+    /// within `3R` of a change (their columns are resident: [`update`](Self::update) brought
+    /// back every tile within `4R`).
+    fn regrow_around(&mut self, changed: &FxHashSet<[i32; 2]>) {
+        let r = self.growth_reach_voxels();
+        if r == 0 || changed.is_empty() {
+            return;
+        }
+        let zone = dilate(changed, 2 * r);
+        self.grown.retain(|k| !zone.contains(&[k.x, k.y]));
+        let seed_columns = dilate(&zone, r);
+        let mut seeds: Vec<VoxelKey> = Vec::new();
+        for c in &seed_columns {
+            if let Some(col) = self.columns.get(c) {
+                seeds.extend(
+                    col.iter()
+                        .filter(|(_, v)| Self::is_growth_seed(v))
+                        .map(|(z, _)| VoxelKey::new(c[0], c[1], *z)),
+                );
+            }
+        }
+        seeds.sort_unstable();
+        let mut grown = std::mem::take(&mut self.grown);
+        self.grow_from(&seeds, &mut grown);
+        self.grown = grown;
     }
 
     /// Every node, in id (creation) order.
@@ -398,30 +516,143 @@ impl OGraph {
         self.last_time
     }
 
-    /// The stored voxel of `key`, if any.
-    pub fn get(&self, key: &VoxelKey) -> Option<&GraphVoxel> {
-        let col = self.columns.get(&[key.x, key.y])?;
-        col.binary_search_by_key(&key.z, |(z, _)| *z)
-            .ok()
-            .map(|i| &col[i].1)
+    /// The stored voxel of `key`, if any (read back from the spill file if its tile was
+    /// evicted).
+    ///
+    /// # Errors
+    /// [`OGraphError::Io`] or [`OGraphError::CorruptFile`] if an evicted tile cannot be read
+    /// back.
+    pub fn get(&self, key: &VoxelKey) -> Result<Option<GraphVoxel>> {
+        if let Some(v) = self.get_resident(key) {
+            return Ok(Some(*v));
+        }
+        let loaded = self.load_evicted(std::iter::once(tile_of([key.x, key.y])))?;
+        Ok(loaded
+            .get(&[key.x, key.y])
+            .and_then(|col| find_z(col, key.z))
+            .copied())
     }
 
-    /// Every stored voxel by reference, in no particular order (no copy, no sort: for
-    /// statistics over the whole graph; [`voxels`](Self::voxels) gives them sorted).
-    pub fn iter_voxels(&self) -> impl Iterator<Item = (VoxelKey, &GraphVoxel)> + '_ {
+    /// The voxel of `key` if its column is in memory.
+    fn get_resident(&self, key: &VoxelKey) -> Option<&GraphVoxel> {
+        find_z(self.columns.get(&[key.x, key.y])?, key.z)
+    }
+
+    /// The voxels in memory, in no particular order.
+    fn iter_resident(&self) -> impl Iterator<Item = (VoxelKey, &GraphVoxel)> + '_ {
         self.columns.iter().flat_map(|(c, col)| {
             col.iter()
                 .map(move |(z, v)| (VoxelKey::new(c[0], c[1], *z), v))
         })
     }
 
-    /// Every stored voxel, sorted by key.
-    pub fn voxels(&self) -> Vec<(VoxelKey, GraphVoxel)> {
-        let mut cols: Vec<(&[i32; 2], &Column)> = self.columns.iter().collect();
+    /// Calls `f` on every stored voxel, in no particular order: those in memory, then each
+    /// evicted tile's, read back one tile at a time (for statistics over the whole graph
+    /// without copying it; [`voxels`](Self::voxels) gives them sorted).
+    ///
+    /// # Errors
+    /// As [`get`](Self::get).
+    pub fn for_each_voxel_unsorted(&self, mut f: impl FnMut(VoxelKey, &GraphVoxel)) -> Result<()> {
+        for (k, v) in self.iter_resident() {
+            f(k, v);
+        }
+        for tile in self.evicted_tiles() {
+            for (c, col) in self.load_evicted(std::iter::once(tile))? {
+                for (z, v) in &col {
+                    f(VoxelKey::new(c[0], c[1], *z), v);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Every stored voxel, sorted by key (evicted ones read back).
+    ///
+    /// # Errors
+    /// As [`get`](Self::get).
+    pub fn voxels(&self) -> Result<Vec<(VoxelKey, GraphVoxel)>> {
+        let loaded = self.load_evicted(self.evicted_tiles())?;
+        let mut cols: Vec<(&[i32; 2], &Column)> = self.columns.iter().chain(&loaded).collect();
         cols.sort_unstable_by_key(|(c, _)| **c);
-        cols.into_iter()
+        Ok(cols
+            .into_iter()
             .flat_map(|(c, col)| col.iter().map(|(z, v)| (VoxelKey::new(c[0], c[1], *z), *v)))
-            .collect()
+            .collect())
+    }
+
+    /// Whether some tile is evicted.
+    pub fn has_evicted(&self) -> bool {
+        #[cfg(feature = "persistence")]
+        if let Some(s) = &self.spill {
+            return !s.evicted.is_empty();
+        }
+        false
+    }
+
+    /// The evicted tiles, sorted.
+    pub(crate) fn evicted_tiles(&self) -> Vec<[i32; 2]> {
+        #[cfg(feature = "persistence")]
+        if let Some(s) = &self.spill {
+            let mut t: Vec<[i32; 2]> = s.evicted.keys().copied().collect();
+            t.sort_unstable();
+            return t;
+        }
+        Vec::new()
+    }
+
+    /// The columns of those of `tiles` that are evicted, read back (not made resident).
+    #[cfg_attr(
+        not(feature = "persistence"),
+        allow(unused_variables, clippy::unnecessary_wraps)
+    )]
+    pub(crate) fn load_evicted(
+        &self,
+        tiles: impl IntoIterator<Item = [i32; 2]>,
+    ) -> Result<FxHashMap<[i32; 2], Column>> {
+        #[allow(unused_mut)]
+        let mut out = FxHashMap::default();
+        #[cfg(feature = "persistence")]
+        if let Some(s) = &self.spill {
+            for t in tiles {
+                if let Some(r) = s.evicted.get(&t) {
+                    out.extend(s.read(r)?);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Makes those of `tiles` that are evicted resident again (their records stay current:
+    /// evicting them unchanged writes nothing); returns how many were.
+    #[cfg_attr(
+        not(feature = "persistence"),
+        allow(unused_variables, clippy::unnecessary_wraps)
+    )]
+    fn make_resident(&mut self, tiles: impl IntoIterator<Item = [i32; 2]>) -> Result<usize> {
+        #[allow(unused_mut)]
+        let mut n = 0;
+        #[cfg(feature = "persistence")]
+        if let Some(s) = &mut self.spill {
+            for t in tiles {
+                if let Some(r) = s.evicted.get(&t).copied() {
+                    let cols = s.read(&r)?;
+                    s.evicted.remove(&t);
+                    s.clean.insert(t, r);
+                    self.columns.extend(cols);
+                    n += 1;
+                }
+            }
+        }
+        Ok(n)
+    }
+
+    /// Brings every evicted tile back into memory.
+    ///
+    /// # Errors
+    /// As [`get`](Self::get).
+    pub fn reload_all(&mut self) -> Result<()> {
+        let tiles = self.evicted_tiles();
+        self.make_resident(tiles).map(|_| ())
     }
 
     /// The ids of the nodes whose region (padded cylinder) contains the centre of `key`,
@@ -460,13 +691,16 @@ impl OGraph {
     }
 
     /// Calls `f` on every stored voxel in `node`'s cylinder whose key lies in `clip`
-    /// (inclusive), in key order.
+    /// (inclusive), in key order; evicted tiles are read back for the call.
+    ///
+    /// # Errors
+    /// As [`get`](Self::get).
     pub(crate) fn for_each_in_region(
         &self,
         node: &Node,
         clip: Option<(VoxelKey, VoxelKey)>,
         mut f: impl FnMut(VoxelKey, &GraphVoxel),
-    ) {
+    ) -> Result<()> {
         let res = self.config.resolution;
         let r = self.config.region_radius_m();
         let (lo, hi) = self.config.region_z_m();
@@ -478,6 +712,14 @@ impl OGraph {
             kmin = VoxelKey::new(kmin.x.max(a.x), kmin.y.max(a.y), kmin.z.max(a.z));
             kmax = VoxelKey::new(kmax.x.min(b.x), kmax.y.min(b.y), kmax.z.min(b.z));
         }
+        let loaded = if self.has_evicted() {
+            let (t0, t1) = (tile_of([kmin.x, kmin.y]), tile_of([kmax.x, kmax.y]));
+            self.load_evicted(
+                (t0[0]..=t1[0]).flat_map(|tx| (t0[1]..=t1[1]).map(move |ty| [tx, ty])),
+            )?
+        } else {
+            FxHashMap::default()
+        };
         for x in kmin.x..=kmax.x {
             let cx = (f64::from(x) + 0.5) * res - p.x;
             for y in kmin.y..=kmax.y {
@@ -485,7 +727,7 @@ impl OGraph {
                 if cx * cx + cy * cy > r * r {
                     continue;
                 }
-                let Some(col) = self.columns.get(&[x, y]) else {
+                let Some(col) = self.columns.get(&[x, y]).or_else(|| loaded.get(&[x, y])) else {
                     continue;
                 };
                 let start = col.partition_point(|(z, _)| *z < kmin.z);
@@ -500,16 +742,17 @@ impl OGraph {
                 }
             }
         }
+        Ok(())
     }
 
     /// The submap of node `id`: every stored voxel in its padded cylinder, sorted by key.
     ///
     /// # Errors
-    /// [`OGraphError::UnknownNode`] if there is no such node.
+    /// [`OGraphError::UnknownNode`] if there is no such node; as [`get`](Self::get).
     pub fn submap(&self, id: NodeId) -> Result<Vec<(VoxelKey, GraphVoxel)>> {
         let node = *self.node(id)?;
         let mut out = Vec::new();
-        self.for_each_in_region(&node, None, |k, v| out.push((k, *v)));
+        self.for_each_in_region(&node, None, |k, v| out.push((k, *v)))?;
         Ok(out)
     }
 
@@ -521,9 +764,14 @@ impl OGraph {
     /// (`voxel: None`) updates the collision belief of a stored voxel, or enters as an
     /// unobserved voxel. Batch voxels outside every node's region are not stored.
     ///
+    /// With a memory budget, the evicted tiles the batch reaches (and those around it as far
+    /// as NTR growth looks) are read back first; [`evict_to_budget`](Self::evict_to_budget)
+    /// evicts again.
+    ///
     /// # Errors
     /// [`OGraphError::ResolutionMismatch`]; [`OGraphError::OutOfOrder`] if the batch's poses or
-    /// end are older than the newest pose taken in. On error nothing changes.
+    /// end are older than the newest pose taken in; as [`get`](Self::get) for an evicted tile.
+    /// On error the graph's content does not change.
     pub fn update(&mut self, batch: &MapBatch) -> Result<UpdateReport> {
         let start = Instant::now();
         let res = self.config.resolution;
@@ -544,6 +792,22 @@ impl OGraph {
                 });
             }
         }
+        let reloaded_tiles = if self.has_evicted() {
+            let mut tiles: FxHashSet<[i32; 2]> = batch
+                .voxels()
+                .iter()
+                .map(|(k, _)| tile_of([k.x, k.y]))
+                .collect();
+            // Growth looks 4R around a change (regrow_around): that many columns, in tiles.
+            let tile = crate::spill::TILE;
+            let margin = (4 * self.growth_reach_voxels() + tile - 1) / tile;
+            tiles = dilate(&tiles, margin);
+            let mut tiles: Vec<[i32; 2]> = tiles.into_iter().collect();
+            tiles.sort_unstable();
+            self.make_resident(tiles)?
+        } else {
+            0
+        };
         self.cycle += 1;
         let cycle = self.cycle;
         let nodes_before = self.nodes.len();
@@ -559,8 +823,10 @@ impl OGraph {
             cycle,
             new_nodes: self.nodes.len() - nodes_before,
             batch_voxels: batch.len(),
+            reloaded_tiles,
             ..Default::default()
         };
+        let mut written: FxHashSet<[i32; 2]> = FxHashSet::default();
         let r = self.config.region_radius_m();
         let (lo, hi) = self.config.region_z_m();
         let Self {
@@ -616,6 +882,7 @@ impl OGraph {
                 i = j;
                 continue;
             }
+            written.insert([kx, ky]);
             let col = columns.entry([kx, ky]).or_default();
             for &at_batch in &inside {
                 let (key, bv) = &voxels[at_batch];
@@ -661,7 +928,16 @@ impl OGraph {
         }
         report.nodes = self.nodes.len();
         report.voxels = self.voxel_count;
-        self.grown = self.grow_ntr();
+        self.regrow_around(&written);
+        for c in &written {
+            let tile = tile_of(*c);
+            self.tile_cycle.insert(tile, cycle);
+            #[cfg(feature = "persistence")]
+            if let Some(s) = &mut self.spill {
+                // Memory now differs from the tile's record: the next eviction writes it.
+                s.clean.remove(&tile);
+            }
+        }
         report.seconds = start.elapsed().as_secs_f64();
         Ok(report)
     }
@@ -696,32 +972,186 @@ impl OGraph {
         }
     }
 
-    /// Memory held: counts and approximate bytes.
+    /// Bytes a resident column takes (its voxels at capacity and its slot in the map).
+    fn column_bytes(col: &Column) -> usize {
+        use std::mem::size_of;
+        col.capacity() * size_of::<(i32, GraphVoxel)>()
+    }
+
+    /// Memory held: counts (in memory and evicted) and approximate bytes in memory.
     pub fn memory(&self) -> GraphMemory {
         use std::mem::size_of;
-        let column_bytes: usize = self
-            .columns
-            .values()
-            .map(|c| c.capacity() * size_of::<(i32, GraphVoxel)>())
-            .sum();
+        let column_bytes: usize = self.columns.values().map(Self::column_bytes).sum();
         let index_bytes: usize = self
             .grid
             .cells
             .values()
             .map(|v| size_of::<[i32; 2]>() + size_of::<Vec<NodeId>>() + v.capacity() * 4)
             .sum();
+        let slot = |entry: usize| entry + 1;
+        let derived_bytes = self.grown.capacity() * slot(size_of::<VoxelKey>())
+            + self.tile_cycle.capacity() * slot(size_of::<([i32; 2], u64)>());
+        #[allow(unused_mut)]
+        let (mut evicted_voxels, mut evicted_columns, mut evicted_bytes, mut spill_bytes) =
+            (0usize, 0usize, 0u64, 0usize);
+        #[cfg(feature = "persistence")]
+        if let Some(s) = &self.spill {
+            evicted_voxels = s.evicted.values().map(|r| r.voxels).sum();
+            evicted_columns = s.evicted.values().map(|r| r.columns).sum();
+            evicted_bytes = s.evicted_bytes();
+            let entry = slot(size_of::<([i32; 2], crate::spill::TileRecord)>());
+            spill_bytes = (s.evicted.capacity() + s.clean.capacity()) * entry;
+        }
         let bytes = size_of::<Self>()
             + self.nodes.capacity() * size_of::<Node>()
             + self.edges.capacity() * size_of::<(NodeId, NodeId)>()
-            + self.columns.capacity() * (size_of::<[i32; 2]>() + size_of::<Column>() + 1)
+            + self.columns.capacity() * slot(size_of::<[i32; 2]>() + size_of::<Column>())
             + column_bytes
-            + index_bytes;
+            + index_bytes
+            + derived_bytes
+            + spill_bytes;
         GraphMemory {
             nodes: self.nodes.len(),
             edges: self.edges.len(),
             voxels: self.voxel_count,
-            columns: self.columns.len(),
+            columns: self.columns.len() + evicted_columns,
             bytes,
+            evicted_voxels,
+            evicted_bytes,
         }
+    }
+
+    /// Sets a memory budget: from the next [`evict_to_budget`](Self::evict_to_budget) on, the
+    /// graph keeps at most `budget.bytes` in memory by evicting the tiles of voxel columns
+    /// the updates have left alone longest to a spill file in `budget.spill_dir`; reads bring
+    /// them back unchanged, and [`save`](Self::save) writes the same file as without a
+    /// budget. `None` brings every evicted tile back and removes the spill file.
+    ///
+    /// # Errors
+    /// [`OGraphError::InvalidConfig`] for a budget of 0 bytes; [`OGraphError::Io`] if the
+    /// spill file cannot be created, or evicted tiles cannot be read back (with `None`).
+    #[cfg(feature = "persistence")]
+    pub fn set_memory_budget(&mut self, budget: Option<MemoryBudget>) -> Result<()> {
+        match budget {
+            None => {
+                self.reload_all()?;
+                self.spill = None;
+            }
+            Some(b) => {
+                if b.bytes == 0 {
+                    return Err(OGraphError::invalid_config(
+                        "memory_budget",
+                        0,
+                        "must be more than 0 bytes",
+                    ));
+                }
+                match &mut self.spill {
+                    Some(s) if s.path().parent() == Some(b.spill_dir.as_path()) => {
+                        s.budget = b.bytes;
+                    }
+                    _ => {
+                        self.reload_all()?;
+                        self.spill = Some(Spill::create(&b)?);
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The memory budget in bytes, if one is set.
+    pub fn memory_budget(&self) -> Option<usize> {
+        #[cfg(feature = "persistence")]
+        if let Some(s) = &self.spill {
+            return Some(s.budget);
+        }
+        None
+    }
+
+    /// With a memory budget and more bytes in memory than it allows: evicts tiles, those the
+    /// updates wrote into longest ago first (ties in tile order), until memory holds at most
+    /// three quarters of the budget (so that eviction runs now and then, not every cycle), or
+    /// only the tiles of the newest update are left. A tile whose record in the spill file is
+    /// current is dropped without writing.
+    ///
+    /// # Errors
+    /// [`OGraphError::Io`] if the spill file cannot be written; the tile that failed and those
+    /// after it stay in memory.
+    pub fn evict_to_budget(&mut self) -> Result<EvictionReport> {
+        let before = self.memory().bytes;
+        #[allow(unused_mut)]
+        let mut report = EvictionReport {
+            bytes_before: before,
+            bytes_after: before,
+            ..EvictionReport::default()
+        };
+        #[cfg(feature = "persistence")]
+        {
+            let Some(budget) = self.memory_budget() else {
+                return Ok(report);
+            };
+            if before <= budget {
+                return Ok(report);
+            }
+            let target = budget / 4 * 3;
+            let mut tiles: FxHashMap<[i32; 2], usize> = FxHashMap::default();
+            let slot = std::mem::size_of::<[i32; 2]>() + std::mem::size_of::<Column>() + 1;
+            for (c, col) in &self.columns {
+                *tiles.entry(tile_of(*c)).or_default() += Self::column_bytes(col) + slot;
+            }
+            let mut order: Vec<(u64, [i32; 2], usize)> = tiles
+                .into_iter()
+                .map(|(t, b)| (self.tile_cycle.get(&t).copied().unwrap_or(0), t, b))
+                .filter(|(c, _, _)| *c < self.cycle || self.cycle == 0)
+                .collect();
+            order.sort_unstable();
+            let mut bytes = before;
+            let mut failure = None;
+            for (_, tile, tile_bytes) in order {
+                if bytes <= target {
+                    break;
+                }
+                if let Err(e) = self.evict_tile(tile, &mut report) {
+                    failure = Some(e);
+                    break;
+                }
+                bytes = bytes.saturating_sub(tile_bytes);
+            }
+            if report.evicted_tiles > 0 {
+                self.columns.shrink_to_fit();
+            }
+            report.bytes_after = self.memory().bytes;
+            if let Some(e) = failure {
+                return Err(e);
+            }
+        }
+        Ok(report)
+    }
+
+    /// Drops one resident tile from memory, writing its record unless the spill file holds a
+    /// current one.
+    #[cfg(feature = "persistence")]
+    fn evict_tile(&mut self, tile: [i32; 2], report: &mut EvictionReport) -> Result<()> {
+        let Some(spill) = &mut self.spill else {
+            return Ok(());
+        };
+        let columns: Vec<([i32; 2], Column)> = tile_columns(tile)
+            .filter_map(|c| self.columns.get(&c).map(|col| (c, col.clone())))
+            .collect();
+        let record = match spill.clean.remove(&tile) {
+            Some(r) => r,
+            None => {
+                let r = spill.write(&columns)?;
+                report.written_tiles += 1;
+                r
+            }
+        };
+        for (c, _) in &columns {
+            self.columns.remove(c);
+        }
+        spill.evicted.insert(tile, record);
+        report.evicted_tiles += 1;
+        report.evicted_voxels += record.voxels;
+        Ok(())
     }
 }

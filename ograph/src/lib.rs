@@ -7,14 +7,16 @@ mod graph;
 #[cfg(feature = "persistence")]
 mod persist;
 mod samples;
+mod spill;
 
 pub use batch::{BatchVoxel, MapBatch, SnapshotBuffer, SnapshotInfo};
 pub use config::{OGraphConfig, VoxelFilter};
 pub use error::{OGraphError, Result};
-pub use graph::{GraphMemory, GraphVoxel, Node, NodeId, OGraph, UpdateReport};
+pub use graph::{EvictionReport, GraphMemory, GraphVoxel, Node, NodeId, OGraph, UpdateReport};
 #[cfg(feature = "persistence")]
 pub use persist::FORMAT_VERSION;
 pub use samples::{TrainingSample, TrainingSet};
+pub use spill::{MemoryBudget, TILE};
 
 /// The collision-map label type (re-exported from `colmap`).
 pub use colmap::Label;

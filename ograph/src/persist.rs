@@ -1,6 +1,7 @@
 //! Saving and loading the whole graph: versioned, checksummed, written atomically.
 
-use std::io::Write;
+use std::collections::BTreeMap;
+use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use rustc_hash::FxHashMap;
@@ -29,6 +30,20 @@ struct GraphFile {
     last_time: Option<f64>,
 }
 
+/// Encoding of one piece of the payload, whatever its type.
+mod erased {
+    /// A value bincode encodes with the graph file's configuration.
+    pub trait Encode {
+        fn encode(&self) -> std::result::Result<Vec<u8>, bincode::error::EncodeError>;
+    }
+
+    impl<T: serde::Serialize> Encode for T {
+        fn encode(&self) -> std::result::Result<Vec<u8>, bincode::error::EncodeError> {
+            bincode::serde::encode_to_vec(self, bincode::config::standard())
+        }
+    }
+}
+
 fn tmp_path(path: &Path) -> PathBuf {
     let mut name = path
         .file_name()
@@ -39,13 +54,20 @@ fn tmp_path(path: &Path) -> PathBuf {
 }
 
 impl OGraph {
-    /// The graph encoded in the file format (header + payload).
+    /// The graph encoded in the file format (header + payload), evicted tiles included
+    /// (read back: the whole graph is in memory for the call; [`save`](Self::save) is not).
     ///
     /// # Errors
-    /// [`OGraphError::CorruptFile`] if encoding fails (it does not for a valid graph).
+    /// [`OGraphError::CorruptFile`] if encoding fails (it does not for a valid graph); as
+    /// [`get`](Self::get) for an evicted tile.
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        let mut columns: Vec<([i32; 2], Column)> =
-            self.columns.iter().map(|(k, v)| (*k, v.clone())).collect();
+        let loaded = self.load_evicted(self.evicted_tiles())?;
+        let mut columns: Vec<([i32; 2], Column)> = self
+            .columns
+            .iter()
+            .map(|(k, v)| (*k, v.clone()))
+            .chain(loaded)
+            .collect();
         columns.sort_unstable_by_key(|(k, _)| *k);
         let file = GraphFile {
             config: self.config.clone(),
@@ -152,18 +174,126 @@ impl OGraph {
         )
     }
 
-    /// Saves the whole graph to `path`: written to a temporary file beside it, synced, renamed
-    /// over `path`, and the directory synced, so a crash mid-save leaves the previous file
-    /// intact and a completed save survives a power loss.
+    /// Writes the payload of [`to_bytes`](Self::to_bytes) to `out` in pieces (the columns a
+    /// strip of tiles at a time, evicted ones read back for their strip only), so that saving
+    /// holds at most one strip beyond the graph's memory; returns its length and CRC-32.
+    fn write_payload(&self, out: &mut impl Write) -> Result<(u64, u32)> {
+        let encode_err = |e: bincode::error::EncodeError| OGraphError::CorruptFile {
+            path: PathBuf::new(),
+            message: format!("encoding failed: {e}"),
+        };
+        let mut crc = crc32fast::Hasher::new();
+        let mut len = 0u64;
+        let mut io_error = None;
+        let mut emit = |bytes: Vec<u8>| {
+            crc.update(&bytes);
+            len += bytes.len() as u64;
+            if io_error.is_none()
+                && let Err(e) = out.write_all(&bytes)
+            {
+                io_error = Some(e);
+            }
+        };
+        let enc = |v: &dyn erased::Encode| v.encode().map_err(encode_err);
+        // The fields of `GraphFile` in order; bincode writes a struct as its fields one after
+        // another and a sequence as its length (u64) and its elements, so the pieces are the
+        // bytes `to_bytes` writes.
+        emit(enc(&self.config)?);
+        emit(enc(&self.nodes)?);
+        emit(enc(&self.edges)?);
+        let evicted = self.evicted_tiles();
+        let mut strips: BTreeMap<i32, Vec<[i32; 2]>> = BTreeMap::new();
+        for t in &evicted {
+            strips.entry(t[0]).or_default().push(*t);
+        }
+        for c in self.columns.keys() {
+            strips.entry(crate::spill::tile_of(*c)[0]).or_default();
+        }
+        let total = self.memory().columns as u64;
+        emit(enc(&total)?);
+        let mut resident_by_strip: BTreeMap<i32, Vec<[i32; 2]>> = BTreeMap::new();
+        for c in self.columns.keys() {
+            resident_by_strip
+                .entry(crate::spill::tile_of(*c)[0])
+                .or_default()
+                .push(*c);
+        }
+        let mut written = 0u64;
+        for (tx, tiles) in &strips {
+            let loaded = self.load_evicted(tiles.iter().copied())?;
+            let mut cols: Vec<(&[i32; 2], &Column)> = resident_by_strip
+                .get(tx)
+                .into_iter()
+                .flatten()
+                .filter_map(|c| self.columns.get_key_value(c))
+                .chain(&loaded)
+                .collect();
+            cols.sort_unstable_by_key(|(c, _)| **c);
+            for (c, col) in cols {
+                emit(enc(&(c, col))?);
+                written += 1;
+            }
+        }
+        if written != total {
+            return Err(OGraphError::CorruptFile {
+                path: PathBuf::new(),
+                message: format!("{written} columns written, {total} counted"),
+            });
+        }
+        emit(enc(&self.cycle)?);
+        emit(enc(&self.last_node)?);
+        emit(enc(&self.last_time)?);
+        if let Some(source) = io_error {
+            return Err(OGraphError::Io {
+                path: PathBuf::new(),
+                source,
+            });
+        }
+        Ok((len, crc.finalize()))
+    }
+
+    /// Saves the whole graph to `path` (evicted tiles included: the same bytes as
+    /// [`to_bytes`](Self::to_bytes), written a strip of tiles at a time): written to a
+    /// temporary file beside it, synced, renamed over `path`, and the directory synced, so a
+    /// crash mid-save leaves the previous file intact and a completed save survives a power
+    /// loss.
     ///
     /// # Errors
-    /// [`OGraphError::Io`] if writing fails.
+    /// [`OGraphError::Io`] if writing fails; as [`get`](Self::get) for an evicted tile.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let bytes = self.to_bytes()?;
         let tmp = tmp_path(path);
+        let io = |source| OGraphError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut file = std::fs::File::create(&tmp).map_err(io)?;
+        let payload = (|| -> Result<(u64, u32)> {
+            let mut w = std::io::BufWriter::new(&mut file);
+            w.write_all(&[0u8; HEADER_LEN]).map_err(io)?;
+            let (len, crc) = self.write_payload(&mut w).map_err(|e| match e {
+                OGraphError::Io { source, .. } => io(source),
+                other => other,
+            })?;
+            w.flush().map_err(io)?;
+            Ok((len, crc))
+        })();
+        let (len, crc) = match payload {
+            Ok(p) => p,
+            Err(e) => {
+                drop(file);
+                let _ = std::fs::remove_file(&tmp);
+                return Err(e);
+            }
+        };
         let write = || -> std::io::Result<()> {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(&bytes)?;
+            let mut f = file;
+            f.seek(SeekFrom::Start(0))?;
+            let mut header = Vec::with_capacity(HEADER_LEN);
+            header.extend_from_slice(MAGIC);
+            header.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+            header.extend_from_slice(&len.to_le_bytes());
+            header.extend_from_slice(&crc.to_le_bytes());
+            f.write_all(&header)?;
             f.sync_all()?;
             drop(f);
             std::fs::rename(&tmp, path)?;

@@ -111,7 +111,8 @@ impl OGraph {
     /// than `min_cube_voxels` voxels or `min_labelled_voxels` labels.
     ///
     /// # Errors
-    /// [`OGraphError::UnknownNode`](crate::OGraphError::UnknownNode) if there is no such node.
+    /// [`OGraphError::UnknownNode`](crate::OGraphError::UnknownNode) if there is no such node;
+    /// as [`OGraph::get`] for an evicted tile.
     pub fn sample(&self, id: NodeId, set: &FeatureSet) -> Result<Option<TrainingSample>> {
         let node = *self.node(id)?;
         let n = self.config.cube_voxels as i32;
@@ -146,7 +147,7 @@ impl OGraph {
             });
             s.label_mask.push(label != Label::Unlabelled);
             s.observed.push(v.voxel.observed);
-        });
+        })?;
         let enough = s.len() >= self.config.min_cube_voxels
             && s.labelled() >= self.config.min_labelled_voxels;
         Ok(enough.then_some(s))
@@ -158,26 +159,29 @@ impl OGraph {
     /// # Examples
     /// ```
     /// let graph = ograph::OGraph::new(ograph::OGraphConfig::default())?;
-    /// let set = graph.samples(&voxmap::FeatureSet::ohm());
+    /// let set = graph.samples(&voxmap::FeatureSet::ohm())?;
     /// assert!(set.is_empty() && !set.is_ready());
     /// # Ok::<(), ograph::OGraphError>(())
     /// ```
-    pub fn samples(&self, set: &FeatureSet) -> TrainingSet {
+    ///
+    /// # Errors
+    /// As [`OGraph::get`] for an evicted tile.
+    pub fn samples(&self, set: &FeatureSet) -> Result<TrainingSet> {
         let mut samples = Vec::new();
         let mut skipped = 0;
         for node in &self.nodes {
-            match self.sample(node.id, set) {
-                Ok(Some(s)) => samples.push(s),
-                _ => skipped += 1,
+            match self.sample(node.id, set)? {
+                Some(s) => samples.push(s),
+                None => skipped += 1,
             }
         }
-        TrainingSet {
+        Ok(TrainingSet {
             feature_set: set.clone(),
             cube_voxels: self.config.cube_voxels,
             cycle: self.cycle,
             samples,
             skipped_nodes: skipped,
             min_cubes: self.config.min_cubes_per_cycle,
-        }
+        })
     }
 }

@@ -100,7 +100,9 @@ fn brute_force(
 fn grown_keys(g: &OGraph, voxels: &[(VoxelKey, Voxel, Label)]) -> BTreeSet<VoxelKey> {
     voxels
         .iter()
-        .filter(|(k, _, l)| *l == Label::Unlabelled && g.training_label(k) == Label::NonTraversable)
+        .filter(|(k, _, l)| {
+            *l == Label::Unlabelled && g.training_label(k).unwrap() == Label::NonTraversable
+        })
         .map(|(k, _, _)| *k)
         .collect()
 }
@@ -160,7 +162,7 @@ fn growth_matches_the_brute_force_definition_on_random_clouds() {
             // Stored labels never change: labelled voxels keep theirs.
             for (k, _, l) in &voxels {
                 if *l != Label::Unlabelled {
-                    assert_eq!(g.training_label(k), *l);
+                    assert_eq!(g.training_label(k).unwrap(), *l);
                 }
             }
         }
@@ -205,33 +207,36 @@ fn growth_covers_a_bumped_trunk_but_not_the_ground_or_permeable_vegetation() {
     let g = graph(&voxels, 0.5, 0.5);
     // The trunk's far side (x = 7) at the bumped heights and above them, within 0.5 m.
     assert_eq!(
-        g.training_label(&VoxelKey::new(7, 0, 0)),
+        g.training_label(&VoxelKey::new(7, 0, 0)).unwrap(),
         Label::NonTraversable
     );
     assert_eq!(
-        g.training_label(&VoxelKey::new(7, 1, 2)),
+        g.training_label(&VoxelKey::new(7, 1, 2)).unwrap(),
         Label::NonTraversable
     );
     assert_eq!(
-        g.training_label(&VoxelKey::new(6, 0, 5)),
+        g.training_label(&VoxelKey::new(6, 0, 5)).unwrap(),
         Label::NonTraversable
     );
     // Not below the lowest contact (z = -1): the trunk's foot and the ground stay unlabelled.
     assert_eq!(
-        g.training_label(&VoxelKey::new(6, 0, -2)),
+        g.training_label(&VoxelKey::new(6, 0, -2)).unwrap(),
         Label::Unlabelled
     );
     assert_eq!(
-        g.training_label(&VoxelKey::new(4, 0, -3)),
+        g.training_label(&VoxelKey::new(4, 0, -3)).unwrap(),
         Label::Unlabelled
     );
     // The permeable bush (permeability 0.8) and the TR voxel keep theirs.
-    assert_eq!(g.training_label(&VoxelKey::new(6, 2, 0)), Label::Unlabelled);
-    assert_eq!(g.training_label(&tr), Label::Traversable);
+    assert_eq!(
+        g.training_label(&VoxelKey::new(6, 2, 0)).unwrap(),
+        Label::Unlabelled
+    );
+    assert_eq!(g.training_label(&tr).unwrap(), Label::Traversable);
     // Without the permeability limit the bush is grown; without growth nothing is.
     let open = graph(&voxels, 0.5, 1.0);
     assert_eq!(
-        open.training_label(&VoxelKey::new(6, 2, 0)),
+        open.training_label(&VoxelKey::new(6, 2, 0)).unwrap(),
         Label::NonTraversable
     );
     let off = graph(&voxels, 0.0, 1.0);
@@ -258,19 +263,19 @@ fn growth_is_set_on_a_loaded_graph_and_checked() {
         (n, voxel(n, 5, 0), Label::Unlabelled),
     ];
     let mut g = graph(&voxels, 0.0, 1.0);
-    assert_eq!(g.training_label(&n), Label::Unlabelled);
+    assert_eq!(g.training_label(&n).unwrap(), Label::Unlabelled);
     g.set_ntr_growth(0.2, 1.0).unwrap();
-    assert_eq!(g.training_label(&n), Label::NonTraversable);
+    assert_eq!(g.training_label(&n).unwrap(), Label::NonTraversable);
     assert!(g.set_ntr_growth(f64::NAN, 1.0).is_err());
     assert!(g.set_ntr_growth(0.2, 1.5).is_err());
     // A failed change keeps the previous setting.
     assert_eq!(g.config().ntr_growth_m, 0.2);
-    assert_eq!(g.training_label(&n), Label::NonTraversable);
+    assert_eq!(g.training_label(&n).unwrap(), Label::NonTraversable);
     let dir = std::env::temp_dir().join(format!("ograph-growth-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("g.og");
     g.save(&path).unwrap();
     let back = OGraph::load(&path).unwrap();
-    assert_eq!(back.training_label(&n), Label::NonTraversable);
+    assert_eq!(back.training_label(&n).unwrap(), Label::NonTraversable);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -1,6 +1,8 @@
 //! Integration tests of `ograph`.
 #![allow(clippy::unwrap_used)]
 
+#[cfg(feature = "persistence")]
+mod budget;
 mod common;
 mod growth;
 mod nodes;

@@ -27,8 +27,8 @@ fn load_then_continue_equals_never_stopping() {
     run_cycles(&mut log_b, &mut buf_b, &mut loaded, 2, 2, 20.0);
     assert_eq!(loaded, a);
     assert_eq!(
-        loaded.samples(&FeatureSet::ohm()),
-        a.samples(&FeatureSet::ohm())
+        loaded.samples(&FeatureSet::ohm()).unwrap(),
+        a.samples(&FeatureSet::ohm()).unwrap()
     );
     // The spatial index was rebuilt.
     for n in a.nodes() {

@@ -17,7 +17,7 @@ fn cubes_hold_the_submap_inside_the_cube_with_its_features_and_labels() {
         FeatureSet::occ_int_hm_mr(),
         FeatureSet::parse("permeability,hit_count").unwrap(),
     ] {
-        let samples = graph.samples(&set);
+        let samples = graph.samples(&set).unwrap();
         assert!(samples.is_ready(), "{} samples", samples.len());
         assert_eq!(samples.len() + samples.skipped_nodes, graph.nodes().len());
         let c = set.len();
@@ -71,7 +71,7 @@ fn cubes_hold_the_submap_inside_the_cube_with_its_features_and_labels() {
         }
     }
     // Both classes and unobserved robot-only voxels occur.
-    let samples = graph.samples(&FeatureSet::ohm());
+    let samples = graph.samples(&FeatureSet::ohm()).unwrap();
     let all = |f: &dyn Fn(&TrainingSample, usize) -> bool| {
         samples
             .samples
@@ -94,9 +94,9 @@ fn samples_are_reproducible() {
     let (a, b) = (build(), build());
     assert_eq!(a, b);
     let set = FeatureSet::ohm();
-    let (sa, sb) = (a.samples(&set), b.samples(&set));
+    let (sa, sb) = (a.samples(&set).unwrap(), b.samples(&set).unwrap());
     assert_eq!(sa, sb);
-    assert_eq!(sa, a.samples(&set));
+    assert_eq!(sa, a.samples(&set).unwrap());
     assert!(sa.samples.windows(2).all(|w| w[0].node_id < w[1].node_id));
     #[cfg(feature = "persistence")]
     assert_eq!(a.to_bytes().unwrap(), b.to_bytes().unwrap());
@@ -110,7 +110,7 @@ fn thresholds_and_change_flags() {
     let first: Vec<u32> = graph.nodes().iter().map(|n| n.id).collect();
     run_cycles(&mut log, &mut buffer, &mut graph, 1, 1, 30.0);
     let set = FeatureSet::ohm();
-    let samples = graph.samples(&set);
+    let samples = graph.samples(&set).unwrap();
     // Nodes created in cycle 2 are new since cycle 1; old nodes far behind the robot are not changed.
     for s in &samples.samples {
         assert_eq!(s.new_since(1), !first.contains(&s.node_id));
@@ -133,13 +133,13 @@ fn thresholds_and_change_flags() {
         ..config.clone()
     })
     .unwrap();
-    assert!(strict.samples(&set).is_empty());
+    assert!(strict.samples(&set).unwrap().is_empty());
     #[cfg(feature = "persistence")]
     {
         // The thresholds survive a save and load.
         let bytes = graph.to_bytes().unwrap();
         let back = ograph::OGraph::from_bytes(&bytes, std::path::Path::new("mem")).unwrap();
-        assert_eq!(back.samples(&set), samples);
+        assert_eq!(back.samples(&set).unwrap(), samples);
     }
     let max = samples.samples.iter().map(|s| s.len()).max().unwrap();
     let mut cfg_bytes_graph = ograph::OGraph::new(OGraphConfig {
@@ -150,7 +150,7 @@ fn thresholds_and_change_flags() {
     // Feed the same batches: exactly the largest cubes remain.
     let (mut log2, mut buffer2, _) = setup(cfg_bytes_graph.config());
     run_cycles(&mut log2, &mut buffer2, &mut cfg_bytes_graph, 0, 2, 30.0);
-    let remaining = cfg_bytes_graph.samples(&set);
+    let remaining = cfg_bytes_graph.samples(&set).unwrap();
     assert!(remaining.samples.iter().all(|s| s.len() == max));
     assert!(!remaining.is_empty());
 }
@@ -162,13 +162,13 @@ fn a_sample_filter_keeps_exactly_the_voxels_it_passes() {
     let (mut log, mut buffer, mut graph) = setup(&config);
     run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 40.0);
     let set = FeatureSet::ohm();
-    let all = graph.samples(&set);
+    let all = graph.samples(&set).unwrap();
     let filtered_graph = {
         let mut g = graph.clone();
         g.set_sample_filter(Some(ograph::VoxelFilter::WithReturns));
         g
     };
-    let filtered = filtered_graph.samples(&set);
+    let filtered = filtered_graph.samples(&set).unwrap();
     assert!(!filtered.is_empty());
     let mut dropped = 0;
     for s in &filtered.samples {
@@ -207,10 +207,12 @@ fn iterating_the_voxels_visits_exactly_the_sorted_list() {
     let config = OGraphConfig::default();
     let (mut log, mut buffer, mut graph) = setup(&config);
     run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 40.0);
-    let mut visited: Vec<(VoxelKey, ograph::GraphVoxel)> =
-        graph.iter_voxels().map(|(k, v)| (k, *v)).collect();
+    let mut visited: Vec<(VoxelKey, ograph::GraphVoxel)> = Vec::new();
+    graph
+        .for_each_voxel_unsorted(|k, v| visited.push((k, *v)))
+        .unwrap();
     visited.sort_unstable_by_key(|(k, _)| *k);
-    let listed = graph.voxels();
+    let listed = graph.voxels().unwrap();
     assert!(!listed.is_empty());
     assert_eq!(visited, listed);
 }

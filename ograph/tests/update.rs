@@ -11,7 +11,7 @@ use voxmap::{Voxel, VoxelKey};
 use crate::common::{RES, in_cylinder, observed, run_cycles, setup};
 
 fn stored(graph: &OGraph) -> BTreeMap<VoxelKey, GraphVoxel> {
-    graph.voxels().into_iter().collect()
+    graph.voxels().unwrap().into_iter().collect()
 }
 
 #[test]
@@ -137,14 +137,14 @@ fn robot_only_voxels_enter_unobserved_and_keep_older_features() {
     )
     .unwrap();
     graph.update(&second).unwrap();
-    let s = graph.get(&seen).unwrap();
+    let s = graph.get(&seen).unwrap().unwrap();
     assert_eq!(s.voxel, observed(seen, 0.0), "features kept");
     assert!(s.observed());
     assert_eq!(
         (s.collision_probability, s.label),
         (0.05, Label::NonTraversable)
     );
-    let u = graph.get(&unseen).unwrap();
+    let u = graph.get(&unseen).unwrap().unwrap();
     assert!(!u.observed());
     assert_eq!(u.voxel, Voxel::unobserved(unseen.center(RES)));
     assert_eq!(u.label, Label::Traversable);
@@ -155,7 +155,7 @@ fn submaps_are_the_stored_voxels_in_each_cylinder() {
     let config = OGraphConfig::default();
     let (mut log, mut buffer, mut graph) = setup(&config);
     run_cycles(&mut log, &mut buffer, &mut graph, 0, 2, 20.0);
-    let all = graph.voxels();
+    let all = graph.voxels().unwrap();
     assert!(all.windows(2).all(|w| w[0].0 < w[1].0));
     assert_eq!(all.len(), graph.voxel_count());
     for node in graph.nodes().iter().step_by(3) {
@@ -224,7 +224,7 @@ fn memory_and_time_are_reported() {
         (report.inserted, report.replaced, report.nodes_updated),
         (0, 0, 0)
     );
-    assert_eq!(graph.voxels(), before.voxels());
+    assert_eq!(graph.voxels().unwrap(), before.voxels().unwrap());
 }
 
 #[test]
@@ -292,13 +292,13 @@ proptest! {
         graph.update(&MapBatch::new(RES, 100.0, voxels[..voxels.len() / 2].to_vec(), poses[..half].to_vec()).unwrap()).unwrap();
         graph.update(&MapBatch::new(RES, 200.0, voxels[voxels.len() / 2..].to_vec(), poses[half..].iter().map(|(t, p)| (t + 100.0, *p)).collect()).unwrap()).unwrap();
         let nodes = graph.nodes().to_vec();
-        for (k, _) in graph.voxels() {
+        for (k, _) in graph.voxels().unwrap() {
             prop_assert!(nodes.iter().any(|n| in_cylinder(&config, &n.position, &k)), "{} outside every cylinder", k);
         }
         // The second batch's voxels inside a cylinder are all stored.
         for (k, _) in &voxels[voxels.len() / 2..] {
             let inside = nodes.iter().any(|n| in_cylinder(&config, &n.position, k));
-            prop_assert_eq!(graph.get(k).is_some(), inside);
+            prop_assert_eq!(graph.get(k).unwrap().is_some(), inside);
         }
         // Submaps hold only their cylinder.
         for n in &nodes {

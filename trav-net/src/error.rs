@@ -102,6 +102,14 @@ pub enum TravNetError {
         /// Why.
         reason: String,
     },
+    /// A compute device this build lacks, or one the machine does not have.
+    #[error("device `{device}` unavailable: {reason}")]
+    DeviceUnavailable {
+        /// The device's name ([`ComputeDevice::name`](crate::ComputeDevice::name)).
+        device: &'static str,
+        /// Why, and what to do about it.
+        reason: String,
+    },
     /// A tensor read-back from the device failed.
     #[error("tensor read-back failed: {reason}")]
     Tensor {

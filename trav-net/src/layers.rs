@@ -1,9 +1,10 @@
 //! Sparse convolution layers on burn's backend-generic tensor ops.
 //!
-//! Every layer is a gather (`select`), a dense `matmul` per kernel offset and a scatter-add
-//! (`select_assign` with [`IndexingUpdateOp::Add`]), so burn's autodiff differentiates it on any
-//! backend. The functional forms ([`submanifold_conv`], [`strided_conv`], [`inverse_conv`]) take
-//! a [`DeviceKernelMap`]: the index tensors of one [`KernelMap`] on one device.
+//! Every layer is a row gather, a dense `matmul` per kernel offset and a scatter-add, so burn's
+//! autodiff differentiates it on any backend. The functional forms ([`submanifold_conv`],
+//! [`strided_conv`], [`inverse_conv`]) take a [`DeviceKernelMap`]: the index tensors of one
+//! [`KernelMap`] on one device, and the [`RowIndexing`] (which burn ops gather and scatter the
+//! rows) that suits that device.
 
 use std::sync::Arc;
 
@@ -14,6 +15,89 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::sparse::{KernelMap, STRIDED_KERNEL_VOLUME, SUBM_KERNEL_VOLUME};
+
+/// Which burn ops gather and scatter-add the rows of a sparse feature matrix.
+///
+/// Both give the same result to float rounding (a unit test compares them on the CPU, the
+/// `wgpu` tests compare the GPU form on wgpu with the CPU form on `flex`). The difference is
+/// how burn's backends run them:
+///
+/// - On burn's cubecl backends (wgpu, CUDA) `select_assign` — the scatter-add of
+///   [`RowIndexing::Select`], and the backward of every `select` — runs **one thread per
+///   column**, each walking all the value rows serially (burn-cubecl 0.22
+///   `select_assign_kernel`): correct with duplicate indices, but a layer of 16 channels and
+///   10⁵ pairs gets 16 threads. `scatter_nd` (one thread per value, a plain read-modify-write)
+///   is parallel but loses updates when two pairs share an output row, which every convolution
+///   has. [`RowIndexing::GatherScatter`] uses the element-wise `gather` and `scatter`
+///   ([`IndexingUpdateOp::Add`]) with the row index broadcast over the columns: burn-cubecl
+///   runs `scatter` add as one thread per value with an atomic float add (where the device adds
+///   f32 atomically, else with its serial kernel; lavapipe's Vulkan reports
+///   `shaderBufferFloat32AtomicAdd`), and `gather`'s backward is that same scatter, so the forward and both
+///   gradients run in parallel and sum duplicates exactly once each (in an unfixed order: the
+///   rounding may differ between runs).
+/// - On the CPU backends (`flex`, `ndarray`) `select` / `select_assign` are the fast form
+///   (contiguous row copies), and the `flex` submanifold convolution usually takes the fast
+///   CPU path anyway.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RowIndexing {
+    /// `select` gathers rows, `select_assign` (add) scatters them: the CPU form.
+    Select,
+    /// `gather` / `scatter` (add) with the row index broadcast over the columns: the GPU form.
+    GatherScatter,
+}
+
+impl RowIndexing {
+    /// The form for `device`: [`RowIndexing::Select`] on `flex` and `ndarray` (plain or
+    /// autodiff), [`RowIndexing::GatherScatter`] on every other backend.
+    pub fn for_device(device: &Device) -> Self {
+        // `Device`'s equality compares the hardware and ignores the autodiff context.
+        #[cfg(feature = "flex")]
+        if *device == Device::flex() {
+            return Self::Select;
+        }
+        // burn 0.22 deprecates NdArray in favour of Flex; it stays selectable by feature.
+        #[cfg(feature = "ndarray")]
+        #[allow(deprecated)]
+        if *device == Device::ndarray() {
+            return Self::Select;
+        }
+        #[cfg(not(any(feature = "flex", feature = "ndarray")))]
+        let _ = device;
+        Self::GatherScatter
+    }
+
+    /// Rows `rows` of `src`.
+    ///
+    /// # Shapes
+    /// - `src`: `[N, C]`, `rows`: `[M]`
+    /// - output: `[M, C]`
+    pub fn select_rows(self, src: Tensor<2>, rows: Tensor<1, Int>) -> Tensor<2> {
+        match self {
+            Self::Select => src.select(0, rows),
+            Self::GatherScatter => {
+                let [_, c] = src.dims();
+                let [m] = rows.dims();
+                src.gather(0, rows.unsqueeze_dim::<2>(1).expand([m, c]))
+            }
+        }
+    }
+
+    /// `base` with row `rows[i]` of it increased by row `i` of `values`, duplicates summed.
+    ///
+    /// # Shapes
+    /// - `base`: `[N, C]`, `rows`: `[M]`, `values`: `[M, C]`
+    /// - output: `[N, C]`
+    pub fn add_rows(self, base: Tensor<2>, rows: Tensor<1, Int>, values: Tensor<2>) -> Tensor<2> {
+        match self {
+            Self::Select => base.select_assign(0, rows, values, IndexingUpdateOp::Add),
+            Self::GatherScatter => {
+                let [m, c] = values.dims();
+                let index = rows.unsqueeze_dim::<2>(1).expand([m, c]);
+                base.scatter(0, index, values, IndexingUpdateOp::Add)
+            }
+        }
+    }
+}
 
 /// Index tensors of a [`KernelMap`] on one device.
 #[derive(Debug, Clone)]
@@ -29,6 +113,8 @@ pub struct DeviceKernelMap {
     pub out_cat: Option<Tensor<1, Int>>,
     /// Whether [`SubmConv3d`] may use the fast CPU path (f32 `flex` tensors only).
     pub fast_cpu: bool,
+    /// How the generic path gathers and scatters rows ([`RowIndexing::for_device`] by default).
+    pub indexing: RowIndexing,
 }
 
 fn index_tensor(rows: &[u32], device: &Device) -> Tensor<1, Int> {
@@ -38,7 +124,7 @@ fn index_tensor(rows: &[u32], device: &Device) -> Tensor<1, Int> {
 }
 
 impl DeviceKernelMap {
-    /// Uploads the index lists of `map` to `device`.
+    /// Uploads the index lists of `map` to `device`, with the [`RowIndexing`] of `device`.
     pub fn new(map: Arc<KernelMap>, device: &Device) -> Self {
         let mut offsets = Vec::new();
         let mut all_in = Vec::new();
@@ -69,7 +155,14 @@ impl DeviceKernelMap {
             in_cat,
             out_cat,
             fast_cpu: false,
+            indexing: RowIndexing::for_device(device),
         }
+    }
+
+    /// Sets the [`RowIndexing`] of the generic path (both forms run on every backend).
+    pub fn with_indexing(mut self, indexing: RowIndexing) -> Self {
+        self.indexing = indexing;
+        self
     }
 
     /// Enables or disables the fast CPU path for this map.
@@ -135,14 +228,14 @@ fn scatter_offsets(
         .iter()
         .map(|(k, in_rows, out_rows)| {
             let rows = if transpose { out_rows } else { in_rows };
-            src.clone()
-                .select(0, rows.clone())
+            map.indexing
+                .select_rows(src.clone(), rows.clone())
                 .matmul(offset_weight(weight, *k))
         })
         .collect();
     let values = Tensor::cat(parts, 0);
     let target = if transpose { in_cat } else { out_cat };
-    base.select_assign(0, target.clone(), values, IndexingUpdateOp::Add)
+    map.indexing.add_rows(base, target.clone(), values)
 }
 
 /// Strided sparse convolution, kernel 2, stride 2: `out[⌊c/2⌋] += x[c] · W[c − 2⌊c/2⌋]`.

@@ -12,7 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::{Sample, StandardScaler};
 use crate::error::{Result, TravNetError};
 use crate::model::{Ensemble, EnsemblePrediction, TravModel};
-use crate::train::{TrainConfig, Trainer};
+use crate::train::{TrainConfig, TrainableWeights, Trainer};
 use crate::unet::TravNetConfig;
 
 /// Where the weights of a cycle start from (the paper's BM).
@@ -93,6 +93,24 @@ impl std::fmt::Display for Strategy {
     }
 }
 
+/// Which of the cycles' models the learner publishes (not in the paper, which publishes every
+/// cycle's model).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ModelSelection {
+    /// Every cycle's model, as soon as its cycle ends (the paper).
+    #[default]
+    Latest,
+    /// Prequential ("predict, then train") selection: a cycle's model is held back until the
+    /// next cycle's new samples arrive, data neither it nor the published model has trained
+    /// on, and replaces the published model only when its class-balanced log-loss on them is
+    /// at most the published model's plus [`OnlineConfig::selection_margin`]. A cycle that
+    /// made the model worse on ground it had not seen is not published; the trainer keeps
+    /// training it, and its next cycle's model is checked again. The first model of a random
+    /// start is published at once; a base model stays published until a model beats it.
+    Prequential,
+}
+
 /// Online learning parameters. `Default` is the configuration the project measured best in
 /// its online pipeline; [`OnlineConfig::paper`] gives the paper's values (docs/ARCHITECTURE.md, "Defaults").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,6 +149,20 @@ pub struct OnlineConfig {
     /// labels in a new world adjust the base model instead of pulling it wherever they point.
     #[serde(default)]
     pub base_anchor: f32,
+    /// Which weights a base model's (`bm1-*`) fine-tuning updates (not in the paper, which
+    /// fine-tunes all): [`TrainableWeights::Decoder`] or [`TrainableWeights::Head`] keep the
+    /// base's encoder as the pre-trained representation and adapt only what sits on top, as
+    /// vision-based online learners do with a frozen backbone.
+    #[serde(default)]
+    pub base_trainable: TrainableWeights,
+    /// Which cycles' models are published ([`ModelSelection`]).
+    #[serde(default)]
+    pub selection: ModelSelection,
+    /// [`ModelSelection::Prequential`]: how much higher (nats per labelled voxel, class-balanced)
+    /// a candidate's log-loss on the new samples may be than the published model's and still
+    /// replace it. `0`: never worse.
+    #[serde(default)]
+    pub selection_margin: f64,
 }
 
 impl Default for OnlineConfig {
@@ -150,6 +182,9 @@ impl Default for OnlineConfig {
             lr_warmup_steps: 100,
             refit_base_scaler: false,
             base_anchor: 0.0,
+            base_trainable: TrainableWeights::All,
+            selection: ModelSelection::Latest,
+            selection_margin: 0.0,
         }
     }
 }
@@ -184,7 +219,7 @@ impl OnlineConfig {
 
     /// Checks every field: `n_adapt`, `cycle_period_s` and `ensemble_size` > 0, the ranges
     /// of [`TravNetConfig::validate`] and [`TrainConfig::validate`] for `net` and `train`, and
-    /// `base_anchor` finite and ≥ 0.
+    /// `base_anchor` and `selection_margin` finite and ≥ 0.
     ///
     /// # Errors
     /// [`TravNetError::InvalidConfig`] naming the first bad field (in declaration order; a
@@ -219,6 +254,12 @@ impl OnlineConfig {
             self.base_anchor.is_finite() && self.base_anchor >= 0.0,
             "base_anchor",
             self.base_anchor,
+            "must be finite and >= 0",
+        )?;
+        check(
+            self.selection_margin.is_finite() && self.selection_margin >= 0.0,
+            "selection_margin",
+            self.selection_margin,
             "must be finite and >= 0",
         )?;
         Ok(())
@@ -262,6 +303,36 @@ pub struct CycleReport {
     pub timed_out: bool,
     /// An error that made the cycle fail (the learner keeps running).
     pub error: Option<String>,
+    /// [`ModelSelection::Prequential`]: the check of the previous cycle's model, made at the
+    /// start of this cycle on its new samples (`None` with [`ModelSelection::Latest`], or when
+    /// no model was waiting).
+    #[serde(default)]
+    pub check: Option<SelectionCheck>,
+    /// The cycle whose model is published after this one (`None`: a base model or nothing
+    /// yet). With [`ModelSelection::Latest`] it is this cycle unless the cycle failed.
+    #[serde(default)]
+    pub published_cycle: Option<usize>,
+}
+
+/// A held-back model checked against the published one on samples neither has trained on
+/// ([`ModelSelection::Prequential`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SelectionCheck {
+    /// The cycle that trained the candidate.
+    pub candidate_cycle: usize,
+    /// New samples it was checked on.
+    pub samples: usize,
+    /// Their labelled TR voxels.
+    pub tr: usize,
+    /// Their labelled NTR voxels.
+    pub ntr: usize,
+    /// The candidate's class-balanced log-loss on them (nats per voxel: the mean of the TR and
+    /// the NTR voxels' mean log-loss, or the one present).
+    pub candidate_loss: f64,
+    /// The published model's, on the same voxels.
+    pub published_loss: f64,
+    /// Whether the candidate replaced the published model.
+    pub accepted: bool,
 }
 
 type ModelCell = Arc<RwLock<Option<Arc<Ensemble>>>>;
@@ -485,6 +556,10 @@ impl Worker {
     fn run(self, rx: Receiver<Msg>) {
         let mut store: BTreeMap<u64, Sample> = BTreeMap::new();
         let mut fresh: BTreeSet<u64> = BTreeSet::new();
+        // Ids first submitted since the last cycle: what a held-back model is checked on.
+        let mut unseen: BTreeSet<u64> = BTreeSet::new();
+        let mut pending: Option<(usize, Ensemble)> = None;
+        let mut published: Option<usize> = None;
         let mut trainers: Vec<Trainer> = Vec::new();
         let mut merged = 0usize;
         let mut cycle = 0usize;
@@ -504,6 +579,9 @@ impl Worker {
                         merged += 1;
                         for s in samples {
                             let is_new = !store.contains_key(&s.id);
+                            if is_new {
+                                unseen.insert(s.id);
+                            }
                             if is_new || s.changed {
                                 fresh.insert(s.id);
                                 store.insert(s.id, s.sample);
@@ -515,7 +593,20 @@ impl Worker {
             if store.len() < self.config.min_samples.max(1) {
                 continue;
             }
-            let report = self.cycle(cycle, &store, &fresh, &mut trainers, merged);
+            let check = self.check_pending(&mut pending, &mut published, &store, &unseen);
+            unseen.clear();
+            let mut report = self.cycle(cycle, &store, &fresh, &mut trainers, merged, &mut pending);
+            if report.error.is_none() && pending.is_none() {
+                published = Some(cycle);
+            }
+            report.published_cycle = published;
+            match check {
+                Ok(c) => report.check = c,
+                Err(e) if report.error.is_none() => {
+                    report.error = Some(format!("checking the held-back model: {e}"));
+                }
+                Err(_) => {}
+            }
             if report.error.is_none() {
                 fresh.clear();
             }
@@ -554,6 +645,7 @@ impl Worker {
                     &self.device,
                 )?;
                 t.anchor(self.config.base_anchor)?;
+                t.train_only(self.config.base_trainable)?;
                 Ok((t, self.config.train.fine_tune_lr))
             }
             _ => {
@@ -573,6 +665,51 @@ impl Worker {
         }
     }
 
+    /// [`ModelSelection::Prequential`]: publishes the held-back model when it is no worse than
+    /// the published one on the samples first submitted since it was trained. Without such
+    /// samples (or a labelled voxel among them) it stays held back, to be replaced by the next
+    /// cycle's model.
+    fn check_pending(
+        &self,
+        pending: &mut Option<(usize, Ensemble)>,
+        published_cycle: &mut Option<usize>,
+        store: &BTreeMap<u64, Sample>,
+        unseen: &BTreeSet<u64>,
+    ) -> Result<Option<SelectionCheck>> {
+        let samples: Vec<&Sample> = unseen
+            .iter()
+            .filter_map(|id| store.get(id))
+            .filter(|s| s.labelled() > 0)
+            .collect();
+        if samples.is_empty() {
+            return Ok(None);
+        }
+        let Some((candidate_cycle, candidate)) = pending.take() else {
+            return Ok(None);
+        };
+        let Some(published) = self.estimator.latest() else {
+            self.estimator.publish(candidate);
+            *published_cycle = Some(candidate_cycle);
+            return Ok(None);
+        };
+        let (candidate_loss, tr, ntr) = balanced_log_loss(&candidate, &samples)?;
+        let (published_loss, _, _) = balanced_log_loss(&published, &samples)?;
+        let accepted = candidate_loss <= published_loss + self.config.selection_margin;
+        if accepted {
+            self.estimator.publish(candidate);
+            *published_cycle = Some(candidate_cycle);
+        }
+        Ok(Some(SelectionCheck {
+            candidate_cycle,
+            samples: samples.len(),
+            tr,
+            ntr,
+            candidate_loss,
+            published_loss,
+            accepted,
+        }))
+    }
+
     fn cycle(
         &self,
         cycle: usize,
@@ -580,6 +717,7 @@ impl Worker {
         fresh: &BTreeSet<u64>,
         trainers: &mut Vec<Trainer>,
         merged: usize,
+        pending: &mut Option<(usize, Ensemble)>,
     ) -> CycleReport {
         let start = Instant::now();
         let samples: Vec<&Sample> = store.values().collect();
@@ -596,6 +734,8 @@ impl Worker {
             seconds: 0.0,
             timed_out: false,
             error: None,
+            check: None,
+            published_cycle: None,
         };
         let result = (|| -> Result<Ensemble> {
             let k = self.config.ensemble_size;
@@ -644,7 +784,12 @@ impl Worker {
             Ok(Ensemble { members })
         })();
         match result {
-            Ok(e) => self.estimator.publish(e),
+            Ok(e) => match self.config.selection {
+                ModelSelection::Prequential if self.estimator.latest().is_some() => {
+                    *pending = Some((cycle, e));
+                }
+                _ => self.estimator.publish(e),
+            },
             Err(e) => {
                 trainers.clear();
                 report.error = Some(e.to_string());
@@ -653,4 +798,44 @@ impl Worker {
         report.seconds = start.elapsed().as_secs_f64();
         report
     }
+}
+
+/// Class-balanced log-loss of an ensemble's mean p(TR) on the labelled voxels of `samples`:
+/// the mean of the TR voxels' mean `−ln p` and the NTR voxels' mean `−ln(1 − p)` (the one
+/// present when a class is missing), with p clamped to `[1e-6, 1 − 1e-6]`. Returns the loss
+/// and the TR and NTR counts.
+fn balanced_log_loss(ensemble: &Ensemble, samples: &[&Sample]) -> Result<(f64, usize, usize)> {
+    const EPS: f64 = 1e-6;
+    let k = ensemble.members.len();
+    if k == 0 {
+        return Err(TravNetError::Empty { what: "ensemble" });
+    }
+    let (mut sum, mut n) = ([0.0f64; 2], [0usize; 2]);
+    for chunk in samples.chunks(64) {
+        let mut mean: Vec<Vec<f64>> = chunk.iter().map(|s| vec![0.0; s.len()]).collect();
+        for m in &ensemble.members {
+            for (acc, p) in mean.iter_mut().zip(m.predict_samples(chunk)?) {
+                for (a, p) in acc.iter_mut().zip(p) {
+                    *a += f64::from(p) / k as f64;
+                }
+            }
+        }
+        for (s, p) in chunk.iter().zip(&mean) {
+            for ((&y, &m), &p) in s.labels.iter().zip(&s.mask).zip(p) {
+                if !m {
+                    continue;
+                }
+                let p = p.clamp(EPS, 1.0 - EPS);
+                let class = usize::from(y >= 0.5);
+                sum[class] -= if class == 1 { p.ln() } else { (1.0 - p).ln() };
+                n[class] += 1;
+            }
+        }
+    }
+    let means: Vec<f64> = (0..2)
+        .filter(|&c| n[c] > 0)
+        .map(|c| sum[c] / n[c] as f64)
+        .collect();
+    let loss = means.iter().sum::<f64>() / means.len().max(1) as f64;
+    Ok((loss, n[1], n[0]))
 }

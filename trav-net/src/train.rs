@@ -2,7 +2,7 @@
 
 use std::time::{Instant, SystemTime, UNIX_EPOCH};
 
-use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId, list_param_ids};
 use burn::optim::decay::WeightDecayConfig;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Int, Tensor, TensorData};
@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::data::{AugmentConfig, Batch, Sample, StandardScaler, augment, shuffle};
 use crate::error::{Result, TravNetError};
+use crate::layers::RowIndexing;
 use crate::metrics::{Scores, kfold_indices};
 use crate::model::{ModelMetadata, TravModel};
 use crate::unet::{SparseLevels, TravNetConfig, TravUNet};
@@ -245,7 +246,11 @@ pub fn masked_bce_loss(
         .collect();
     let dtype = logits.dtype();
     let idx = Tensor::<1, Int>::from_data(TensorData::new(rows, [m]), &device);
-    let z = logits.select(0, idx).reshape([m]);
+    // The labelled logits, gathered in the form that suits the device (`RowIndexing`: on a GPU
+    // the backward of `select` is a serial scatter).
+    let z = RowIndexing::for_device(&device)
+        .select_rows(logits, idx)
+        .reshape([m]);
     let y = Tensor::<1>::from_data(TensorData::new(y, [m]), (&device, dtype));
     let w = Tensor::<1>::from_data(TensorData::new(w, [m]), (&device, dtype));
     let loss = z.clone().clamp_min(0.0) - z.clone() * y + z.abs().neg().exp().log1p();
@@ -280,6 +285,23 @@ pub struct EpochProgress {
     pub steps: usize,
 }
 
+/// Which of a network's weights a [`Trainer`] updates ([`Trainer::train_only`]).
+///
+/// Batch normalisation keeps updating its running statistics in every part, so a frozen
+/// encoder still re-centres its features on the new data (as adaptive batch normalisation).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TrainableWeights {
+    /// Every weight.
+    #[default]
+    All,
+    /// The decoder (the up blocks) and the logit head; the encoder (stem, level 0 and the
+    /// down blocks) keeps its weights.
+    Decoder,
+    /// The logit head only: a linear classifier on the frozen network's last features.
+    Head,
+}
+
 /// A network under training, with its Adam state.
 pub struct Trainer {
     net: Option<TravUNet>,
@@ -298,6 +320,8 @@ pub struct Trainer {
     class_weights: (f32, f32),
     /// L2-SP: the penalty weight and the anchored trainable weights ([`Trainer::anchor`]).
     anchor: Option<(f32, Vec<Tensor<1>>)>,
+    /// The parameters the optimiser updates (`None`: all; [`Trainer::train_only`]).
+    trainable: Option<Vec<ParamId>>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -339,6 +363,7 @@ impl Trainer {
         Ok(Self {
             class_weights,
             anchor: None,
+            trainable: None,
             net: Some(net),
             ema: None,
             optim,
@@ -400,6 +425,30 @@ impl Trainer {
             net.visit(&mut c);
             (weight, c.0)
         });
+        Ok(())
+    }
+
+    /// Restricts the optimiser to `part` of the network from now on (the other weights keep
+    /// their values; their gradients are computed and dropped). [`TrainableWeights::All`]
+    /// lifts the restriction.
+    ///
+    /// # Errors
+    /// [`TravNetError::LearnerStopped`] after a failed step lost the network.
+    pub fn train_only(&mut self, part: TrainableWeights) -> Result<()> {
+        let Some(net) = self.net.as_ref() else {
+            return Err(TravNetError::LearnerStopped {
+                reason: "trainer lost its network after a failed step".into(),
+            });
+        };
+        self.trainable = match part {
+            TrainableWeights::All => None,
+            TrainableWeights::Decoder => {
+                let mut ids = list_param_ids(&net.up);
+                ids.extend([net.head_weight.id, net.head_bias.id]);
+                Some(ids)
+            }
+            TrainableWeights::Head => Some(vec![net.head_weight.id, net.head_bias.id]),
+        };
         Ok(())
     }
 
@@ -482,7 +531,11 @@ impl Trainer {
                 return Err(e);
             }
         };
-        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        let mut g = loss.backward();
+        let grads = match &self.trainable {
+            None => GradientsParams::from_module(&mut g, &net),
+            Some(ids) => GradientsParams::from_params(&mut g, &net, ids),
+        };
         let net = self.optim.step(lr, net, grads);
         let averaged = self.averaged(&net);
         self.net = Some(net);

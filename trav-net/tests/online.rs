@@ -1,8 +1,9 @@
 use std::time::Duration;
 
 use trav_net::{
-    OnlineConfig, OnlineLearner, OnlineSample, StandardScaler, Strategy, TrainConfig, TravModel,
-    TravNetConfig, TravNetError, default_cpu_device,
+    Ensemble, ModelSelection, OnlineConfig, OnlineLearner, OnlineSample, Sample, StandardScaler,
+    Strategy, TrainConfig, TrainableWeights, TravModel, TravNetConfig, TravNetError,
+    default_cpu_device, train_offline,
 };
 
 use crate::common::synthetic_sample;
@@ -30,6 +31,9 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
         lr_warmup_steps: 0,
         refit_base_scaler: false,
         base_anchor: 0.0,
+        base_trainable: TrainableWeights::All,
+        selection: ModelSelection::Latest,
+        selection_margin: 0.0,
     }
 }
 
@@ -179,6 +183,142 @@ fn a_base_model_keeps_or_refits_its_scaler_as_configured() {
     }
 }
 
+/// `sample` with every label inverted (TR ↔ NTR).
+fn inverted(mut s: OnlineSample) -> OnlineSample {
+    for y in &mut s.sample.labels {
+        *y = 1.0 - *y;
+    }
+    s
+}
+
+/// The class-balanced log-loss written out from its definition, voxel by voxel.
+fn balanced_log_loss(model: &Ensemble, samples: &[&Sample]) -> f64 {
+    let (mut sum, mut n) = ([0.0f64; 2], [0usize; 2]);
+    for s in samples {
+        let p = model.predict(&s.coords, &s.features).unwrap().mean;
+        for i in 0..s.len() {
+            if s.mask[i] {
+                let p = f64::from(p[i]).clamp(1e-6, 1.0 - 1e-6);
+                let c = usize::from(s.labels[i] >= 0.5);
+                sum[c] -= if c == 1 { p.ln() } else { (1.0 - p).ln() };
+                n[c] += 1;
+            }
+        }
+    }
+    assert!(n[0] > 0 && n[1] > 0);
+    0.5 * (sum[0] / n[0] as f64 + sum[1] / n[1] as f64)
+}
+
+fn same_predictions(a: &Ensemble, b: &Ensemble, s: &Sample) -> bool {
+    a.predict(&s.coords, &s.features).unwrap() == b.predict(&s.coords, &s.features).unwrap()
+}
+
+/// Prequential selection: a cycle's model is published only when it is no worse than the
+/// published one on samples neither has trained on. A base model that knows the labels stays
+/// published while the learner trains on inverted labels and the new samples are correct;
+/// when the new samples are inverted too, the adapted model wins and replaces it.
+#[test]
+fn a_held_back_model_is_published_only_when_it_is_no_worse_on_unseen_samples() {
+    let device = default_cpu_device();
+    let mut cfg = config("bm1-ca1", 1);
+    cfg.selection = ModelSelection::Prequential;
+    cfg.train.fine_tune_lr = 1e-2;
+    let train: Vec<Sample> = (100..108).map(|i| synthetic_sample(i, 6)).collect();
+    let offline = TrainConfig {
+        epochs: 30,
+        patience: 30,
+        ..cfg.train.clone()
+    };
+    let (base, _) = train_offline(&train, names(), &cfg.net, &offline, &device).unwrap();
+    let base_only = Ensemble {
+        members: vec![base.clone()],
+    };
+    let probe = synthetic_sample(999, 6);
+    let learner = OnlineLearner::spawn(cfg, names(), Some(base), &device).unwrap();
+
+    // Cycle 0 trains on inverted labels; its model is held back, the base stays published.
+    let wrong: Vec<OnlineSample> = submission(0..6, false).into_iter().map(inverted).collect();
+    learner.submit(wrong).unwrap();
+    assert!(learner.wait_for_cycles(1, Duration::from_secs(60)));
+    let r = learner.poll();
+    assert!(r[0].error.is_none() && r[0].check.is_none(), "{:?}", r[0]);
+    assert!(same_predictions(
+        &learner.latest().unwrap(),
+        &base_only,
+        &probe
+    ));
+
+    // Cycle 1 starts with new, correctly labelled samples: the held-back model is worse on
+    // them than the base and is not published.
+    let right = submission(6..10, false);
+    let right_refs: Vec<&Sample> = right.iter().map(|s| &s.sample).collect();
+    let base_loss = balanced_log_loss(&base_only, &right_refs);
+    learner.submit(right.clone()).unwrap();
+    assert!(learner.wait_for_cycles(2, Duration::from_secs(60)));
+    let r = learner.poll();
+    let check = r[0].check.clone().expect("a held-back model was checked");
+    assert_eq!((check.candidate_cycle, check.samples), (0, 4));
+    let labelled = |class: f32| -> usize {
+        right_refs
+            .iter()
+            .map(|s| {
+                s.labels
+                    .iter()
+                    .zip(&s.mask)
+                    .filter(|(y, m)| **m && **y == class)
+                    .count()
+            })
+            .sum()
+    };
+    assert_eq!((check.tr, check.ntr), (labelled(1.0), labelled(0.0)));
+    assert!(
+        (check.published_loss - base_loss).abs() < 1e-5,
+        "{check:?} vs {base_loss}"
+    );
+    assert!(check.candidate_loss > check.published_loss, "{check:?}");
+    assert!(!check.accepted);
+    assert!(same_predictions(
+        &learner.latest().unwrap(),
+        &base_only,
+        &probe
+    ));
+
+    // Cycle 2 starts with new inverted samples: the adapted model now beats the base there.
+    let wrong: Vec<OnlineSample> = submission(10..14, false)
+        .into_iter()
+        .map(inverted)
+        .collect();
+    learner.submit(wrong).unwrap();
+    assert!(learner.wait_for_cycles(3, Duration::from_secs(60)));
+    let check = learner.poll()[0].check.clone().expect("checked");
+    assert_eq!(check.candidate_cycle, 1);
+    assert!(
+        check.accepted && check.candidate_loss <= check.published_loss,
+        "{check:?}"
+    );
+    assert!(!same_predictions(
+        &learner.latest().unwrap(),
+        &base_only,
+        &probe
+    ));
+    learner.shutdown().unwrap();
+}
+
+#[test]
+fn a_negative_selection_margin_is_refused() {
+    let config = OnlineConfig {
+        selection_margin: -0.1,
+        ..OnlineConfig::default()
+    };
+    assert!(matches!(
+        config.validate(),
+        Err(TravNetError::InvalidConfig {
+            field: "selection_margin",
+            ..
+        })
+    ));
+}
+
 mod anchor {
     use burn::tensor::Tensor;
     use trav_net::{
@@ -276,6 +416,59 @@ mod anchor {
             moved_strong < 0.1 * moved_plain,
             "anchored {moved_strong} vs plain {moved_plain}"
         );
+    }
+
+    /// Encoder, decoder and head weights of a trainer's network.
+    fn parts(t: &Trainer) -> [Vec<f32>; 3] {
+        let m = t
+            .model(vec!["indicator".into(), "noise".into()], 0, "")
+            .unwrap();
+        let net = &m.net;
+        let mut encoder = flat(net.stem.conv.weight.val());
+        for c in &net.enc0 {
+            encoder.extend(flat(c.conv.weight.val()));
+        }
+        for d in &net.down {
+            encoder.extend(flat(d.conv.weight.val()));
+            for c in &d.convs {
+                encoder.extend(flat(c.conv.weight.val()));
+            }
+        }
+        let mut decoder = Vec::new();
+        for u in &net.up {
+            decoder.extend(flat(u.conv.weight.val()));
+            for c in &u.convs {
+                decoder.extend(flat(c.conv.weight.val()));
+            }
+        }
+        let mut head = flat(net.head_weight.val());
+        head.extend(flat(net.head_bias.val()));
+        [encoder, decoder, head]
+    }
+
+    /// `train_only` moves exactly the chosen part: the other weights keep their values
+    /// bit for bit over several steps, the chosen ones change.
+    #[test]
+    fn only_the_chosen_part_of_the_network_trains() {
+        use trav_net::TrainableWeights::{All, Decoder, Head};
+        for (part, moves) in [
+            (All, [true, true, true]),
+            (Decoder, [false, true, true]),
+            (Head, [false, false, true]),
+        ] {
+            let (mut t, samples) = trainer(3);
+            t.train_only(part).unwrap();
+            let before = parts(&t);
+            let refs: Vec<&Sample> = samples.iter().collect();
+            for step in 0..6 {
+                let batch = &refs[(step % 2) * 3..(step % 2) * 3 + 3];
+                assert!(t.step(batch, 1e-2).unwrap().is_some());
+            }
+            let after = parts(&t);
+            for (i, name) in ["encoder", "decoder", "head"].iter().enumerate() {
+                assert_eq!(before[i] != after[i], moves[i], "{part:?}: {name}");
+            }
+        }
     }
 
     #[test]

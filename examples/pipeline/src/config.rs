@@ -3,7 +3,7 @@
 //! of them (missing keys keep their defaults); `trav-pipeline config` prints every key with its
 //! default and unit (docs/reference/config.md).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::ValueEnum;
@@ -130,6 +130,59 @@ pub struct NetSetup {
     pub convs_per_level: Option<usize>,
 }
 
+/// How much memory the graph may hold (`[memory]`): a long mission's graph grows with the
+/// area covered; beyond the budget, the voxel tiles the updates left alone longest are
+/// written to a spill file and read back when needed (bit for bit: the graph file is the
+/// same).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MemorySetup {
+    /// The graph's memory budget, MB (10^6 bytes); 0: no budget, every voxel in memory.
+    pub graph_budget_mb: f64,
+    /// Directory of the spill file; empty: the output directory (`--out`).
+    pub spill_dir: String,
+}
+
+impl Default for MemorySetup {
+    fn default() -> Self {
+        Self {
+            graph_budget_mb: DEFAULT_GRAPH_BUDGET_MB,
+            spill_dir: String::new(),
+        }
+    }
+}
+
+/// The default graph memory budget, MB: see [`MemorySetup`] and docs/reference/config.md.
+pub const DEFAULT_GRAPH_BUDGET_MB: f64 = 256.0;
+
+impl MemorySetup {
+    /// Checks the values.
+    ///
+    /// # Errors
+    /// A budget that is negative, not finite, or below 1 MB (other than 0), naming the key.
+    pub fn validate(&self) -> std::result::Result<(), String> {
+        let b = self.graph_budget_mb;
+        if !(b.is_finite() && (b == 0.0 || b >= 1.0)) {
+            return Err(format!(
+                "memory.graph_budget_mb = {b}: must be 0 (no budget) or at least 1 MB"
+            ));
+        }
+        Ok(())
+    }
+
+    /// The graph's budget for a run writing to `out` (`None` with `graph_budget_mb = 0`).
+    pub fn graph_budget(&self, out: &Path) -> Option<ograph::MemoryBudget> {
+        (self.graph_budget_mb > 0.0).then(|| ograph::MemoryBudget {
+            bytes: (self.graph_budget_mb * 1e6) as usize,
+            spill_dir: if self.spill_dir.is_empty() {
+                out.to_path_buf()
+            } else {
+                PathBuf::from(&self.spill_dir)
+            },
+        })
+    }
+}
+
 /// Every parameter of `trav-pipeline run`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -164,6 +217,8 @@ pub struct RunConfig {
     pub bag: BagConfig,
     /// The live ROS 2 node of `node` (docs/reference/node.md).
     pub node: NodeConfig,
+    /// The graph's memory budget.
+    pub memory: MemorySetup,
 }
 
 impl Default for RunConfig {
@@ -184,6 +239,7 @@ impl Default for RunConfig {
             nav: NavConfig::default(),
             bag: BagConfig::default(),
             node: NodeConfig::default(),
+            memory: MemorySetup::default(),
         }
     }
 }
@@ -226,6 +282,7 @@ impl RunConfig {
                 "unknown key `{key}` (`trav-pipeline config` prints every key)"
             ));
         }
+        config.memory.validate()?;
         Ok(config)
     }
 
@@ -271,6 +328,8 @@ impl RunConfig {
             threshold: self.threshold,
             reorder_window_s: 0.0,
             checkpoint_dir: None,
+            graph_memory_budget: None,
+            device: trav_net::default_cpu_device(),
         })
     }
 

@@ -16,6 +16,7 @@ use serde::{Deserialize, Serialize};
 use trav_net::ConfusionMatrix;
 use voxmap::{VoxMapConfig, VoxelKey, VoxelMap};
 
+use crate::memory::{GraphSize, ProcessMemory};
 use crate::recording::RobotBoxes;
 use crate::source::{Event, Source};
 
@@ -56,8 +57,20 @@ pub struct GraphCycle {
     pub voxels: usize,
     /// Voxels in the batch.
     pub batch_voxels: usize,
-    /// Wall time of batch + update, seconds.
+    /// Wall time of batch + update, seconds (eviction to the memory budget included).
     pub update_s: f64,
+    /// The graph's size after the cycle: nodes, voxels, bytes in memory and evicted, bytes
+    /// per node and per square metre.
+    pub graph: GraphSize,
+    /// Tiles of voxel columns the update read back from the spill file (memory budget).
+    pub reloaded_tiles: usize,
+    /// Tiles evicted to the spill file after the update (memory budget).
+    pub evicted_tiles: usize,
+    /// The process's resident set size at the end of the graph update, bytes (Linux
+    /// `VmRSS`; `None` elsewhere).
+    pub rss_bytes: Option<u64>,
+    /// The process's peak resident set size so far, bytes (Linux `VmHWM`; `None` elsewhere).
+    pub peak_rss_bytes: Option<u64>,
     /// The graph's self-supervised labels against ground truth, when the data has it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub label_quality: Option<LabelQuality>,
@@ -165,36 +178,41 @@ pub type Truth = HashMap<VoxelKey, (u8, Option<VoxelSource>)>;
 impl LabelQuality {
     /// Compares every labelled voxel of `graph` that has returns (its training label, object-level
     /// growth included) with `truth`, and counts the labelled ones without returns.
-    pub fn of(graph: &OGraph, truth: &Truth) -> Self {
+    ///
+    /// # Errors
+    /// Voxels the graph evicted to its spill file cannot be read back.
+    pub fn of(graph: &OGraph, truth: &Truth) -> Result<Self> {
         let mut q = Self::default();
         let mut sourced = Vec::new();
-        for (key, v) in graph.iter_voxels() {
-            if !VoxelFilter::WithReturns.keeps(&v.voxel) {
-                match v.label {
-                    Label::Traversable => q.tr_free += 1,
-                    Label::NonTraversable => q.ntr_free += 1,
-                    Label::Unlabelled => {}
+        graph
+            .for_each_voxel_unsorted(|key, v| {
+                if !VoxelFilter::WithReturns.keeps(&v.voxel) {
+                    match v.label {
+                        Label::Traversable => q.tr_free += 1,
+                        Label::NonTraversable => q.ntr_free += 1,
+                        Label::Unlabelled => {}
+                    }
+                    return;
                 }
-                continue;
-            }
-            let label = graph.training_label_of(&key, v);
-            let entry = truth.get(&key);
-            let t = entry.map(|t| t.0);
-            if let (Some((l, Some(source))), Label::Traversable | Label::NonTraversable) =
-                (entry, label)
-            {
-                sourced.push((source.name(), *l, label == Label::Traversable));
-            }
-            match (label, t) {
-                (Label::Unlabelled, _) => {}
-                (Label::Traversable, Some(1)) => q.tr_tr += 1,
-                (Label::Traversable, Some(_)) => q.tr_ntr += 1,
-                (Label::Traversable, None) => q.tr_none += 1,
-                (Label::NonTraversable, Some(1)) => q.ntr_tr += 1,
-                (Label::NonTraversable, Some(_)) => q.ntr_ntr += 1,
-                (Label::NonTraversable, None) => q.ntr_none += 1,
-            }
-        }
+                let label = graph.training_label_of(&key, v);
+                let entry = truth.get(&key);
+                let t = entry.map(|t| t.0);
+                if let (Some((l, Some(source))), Label::Traversable | Label::NonTraversable) =
+                    (entry, label)
+                {
+                    sourced.push((source.name(), *l, label == Label::Traversable));
+                }
+                match (label, t) {
+                    (Label::Unlabelled, _) => {}
+                    (Label::Traversable, Some(1)) => q.tr_tr += 1,
+                    (Label::Traversable, Some(_)) => q.tr_ntr += 1,
+                    (Label::Traversable, None) => q.tr_none += 1,
+                    (Label::NonTraversable, Some(1)) => q.ntr_tr += 1,
+                    (Label::NonTraversable, Some(_)) => q.ntr_ntr += 1,
+                    (Label::NonTraversable, None) => q.ntr_none += 1,
+                }
+            })
+            .context("label quality: reading the graph")?;
         q.mcc = ConfusionMatrix {
             tp: q.tr_tr as u64,
             tn: q.ntr_ntr as u64,
@@ -204,7 +222,7 @@ impl LabelQuality {
         .mcc();
         q.by_source = SourceErrors::tally(sourced);
         q.grown_ntr = graph.grown_ntr();
-        q
+        Ok(q)
     }
 }
 
@@ -454,8 +472,15 @@ impl FrontEnd {
             .update(&batch)
             .with_context(|| format!("graph update at t = {:.3} s", until - start))?;
         self.cycle_start = Some(until);
+        let eviction = self.graph.evict_to_budget().with_context(|| {
+            format!(
+                "graph memory budget at t = {:.3} s: evicting to the spill file",
+                until - start
+            )
+        })?;
         let update_s = t.elapsed().as_secs_f64();
         self.times.graph_s += update_s;
+        let process = ProcessMemory::now();
         Ok(GraphCycle {
             cycle: report.cycle,
             t_s: until - start,
@@ -464,6 +489,11 @@ impl FrontEnd {
             voxels: report.voxels,
             batch_voxels: report.batch_voxels,
             update_s,
+            graph: GraphSize::of(&self.graph),
+            reloaded_tiles: report.reloaded_tiles,
+            evicted_tiles: eviction.evicted_tiles,
+            rss_bytes: process.map(|m| m.rss_bytes),
+            peak_rss_bytes: process.map(|m| m.peak_rss_bytes),
             label_quality: None,
             prequential: None,
         })

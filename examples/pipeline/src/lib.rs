@@ -18,6 +18,7 @@ pub mod data;
 pub mod durable;
 pub mod estimator;
 pub mod frontend;
+pub mod memory;
 pub mod ply;
 pub mod recording;
 pub mod resume;

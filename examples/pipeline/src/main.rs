@@ -77,6 +77,9 @@ enum BenchCommand {
     Map(cmd::map::BenchMapArgs),
     /// Time one submanifold 3×3×3 convolution, forward and forward + backward.
     Conv(cmd::bench_conv::BenchConvArgs),
+    /// Time one UNet training step on a batch of cubes and one inference on a map, on the CPU
+    /// or `--device`.
+    Unet(cmd::bench_unet::BenchUnetArgs),
     /// The four online strategies (bm0/bm1 × ca0/ca1) on the same data over several seeds:
     /// the held-out MCC table (mean ± std), `OUT/strategies.json`.
     Strategies(Box<cmd::strategies::StrategiesArgs>),
@@ -206,6 +209,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Node(a) => cmd::node::run(&a),
         Command::Bench(BenchCommand::Map(a)) => cmd::map::cmd_bench_map(&a, cli.threads),
         Command::Bench(BenchCommand::Conv(a)) => cmd::bench_conv::cmd_bench_conv(&a, cli.threads),
+        Command::Bench(BenchCommand::Unet(a)) => cmd::bench_unet::cmd_bench_unet(&a),
         Command::Bench(BenchCommand::Strategies(a)) => cmd::strategies::cmd_strategies(&a),
         Command::Bench(BenchCommand::Nav(a)) => cmd::bench_nav::cmd_bench_nav(&a),
     }

@@ -6,12 +6,14 @@ use std::path::Path;
 
 use anyhow::{Context, Result};
 use serde::Serialize;
-use trav_net::{ConfusionMatrix, CycleReport, Scores};
+use trav_net::{ConfusionMatrix, CycleReport, Scores, SelectionCheck};
 use voxmap::VoxelKey;
 
+use ograph::OGraph;
 pub use trav_pipeline::estimator::prob_color;
 use trav_pipeline::frontend::GraphCycle;
 pub use trav_pipeline::frontend::SourceErrors;
+use trav_pipeline::memory::{GraphSize, ProcessMemory};
 
 /// One training cycle of the online learner, scored on the held-out set.
 #[derive(Clone, Debug, Serialize)]
@@ -54,6 +56,10 @@ pub struct CycleRow {
     /// otherwise): which objects a model gets wrong, cycle by cycle.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub by_source: Vec<SourceErrors>,
+    /// `online.selection = "prequential"`: the previous cycle's model checked at the start of
+    /// this cycle against the published one on the new samples (absent otherwise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub check: Option<SelectionCheck>,
 }
 
 impl CycleRow {
@@ -85,6 +91,7 @@ impl CycleRow {
             wall_s,
             error: r.error.clone(),
             by_source: Vec::new(),
+            check: r.check.clone(),
         }
     }
 }
@@ -135,6 +142,9 @@ pub struct TestInfo {
 pub struct Report {
     /// The data the robot learned from.
     pub source: String,
+    /// The compute device the network trained and predicted on (`--device`): `cpu (flex)` or
+    /// `wgpu (ADAPTER)`, the adapter as its driver names it.
+    pub device: String,
     /// BM × CA strategy.
     pub strategy: String,
     /// Feature set.
@@ -148,6 +158,8 @@ pub struct Report {
     pub cycles: Vec<CycleRow>,
     /// Graph cycles (every δt of data time).
     pub graph_cycles: Vec<GraphCycle>,
+    /// Memory: the process's peak and final resident set size, the graph's size and budget.
+    pub memory: MemorySummary,
     /// Scores of the final model; `null` without a test set.
     pub final_: Option<Metrics>,
     /// The final model's held-out predictions by what occupies each voxel (the ground or an
@@ -168,6 +180,37 @@ pub struct Report {
     pub navigation: Option<crate::nav::Navigation>,
     /// What produced the report: version, command line, configuration, start, threads.
     pub provenance: Provenance,
+}
+
+/// The memory figures of a run (`report.json` `memory`; per graph cycle in
+/// [`GraphCycle::rss_bytes`], [`GraphCycle::peak_rss_bytes`] and [`GraphCycle::graph`]).
+#[derive(Clone, Debug, Serialize)]
+pub struct MemorySummary {
+    /// The process's peak resident set size over the whole run, bytes (Linux `VmHWM` at the
+    /// end of the run; `None` elsewhere).
+    pub peak_rss_bytes: Option<u64>,
+    /// The process's resident set size at the end of the run, bytes (`VmRSS`).
+    pub rss_bytes: Option<u64>,
+    /// The largest resident set size measured at the end of a graph cycle, bytes.
+    pub max_cycle_rss_bytes: Option<u64>,
+    /// The final graph's size (bytes in memory and evicted, per node, per square metre).
+    pub graph: GraphSize,
+    /// The graph's memory budget, bytes (`memory.graph_budget_mb`; `None`: no budget).
+    pub graph_budget_bytes: Option<usize>,
+}
+
+impl MemorySummary {
+    /// The figures now, for the final `graph` and the run's graph cycles.
+    pub fn at_end(graph: &OGraph, cycles: &[GraphCycle]) -> Self {
+        let process = ProcessMemory::now();
+        Self {
+            peak_rss_bytes: process.map(|m| m.peak_rss_bytes),
+            rss_bytes: process.map(|m| m.rss_bytes),
+            max_cycle_rss_bytes: cycles.iter().filter_map(|c| c.rss_bytes).max(),
+            graph: GraphSize::of(graph),
+            graph_budget_bytes: graph.memory_budget(),
+        }
+    }
 }
 
 /// What produced a report, so that a figure can be traced to its build and settings.

@@ -51,6 +51,7 @@ use costmap::{Costmap, CostmapBuilder, CostmapConfig, TeVoxel};
 use nalgebra::{Isometry3, Point3};
 use ograph::{OGraph, OGraphConfig};
 use serde::Serialize;
+use trav_net::burn::tensor::Device;
 use trav_net::{
     CycleMode, CycleReport, Ensemble, InitSource, OnlineConfig, OnlineLearner, OnlineSample,
     Strategy, TravModel, default_cpu_device,
@@ -93,6 +94,12 @@ pub struct SessionConfig {
     /// [`crate::resume`]) are saved after every graph cycle and the newest model (`model/`)
     /// after every published model, each atomically; `None` keeps them in memory only.
     pub checkpoint_dir: Option<PathBuf>,
+    /// The graph's memory budget ([`ograph::OGraph::set_memory_budget`]): beyond it, the voxel
+    /// tiles the updates left alone longest go to a spill file; `None`: all in memory.
+    pub graph_memory_budget: Option<ograph::MemoryBudget>,
+    /// Where the learner trains and publishes its models (any burn device; the CPU by
+    /// default).
+    pub device: Device,
 }
 
 impl Default for SessionConfig {
@@ -113,6 +120,8 @@ impl Default for SessionConfig {
             threshold: 0.5,
             reorder_window_s: 0.25,
             checkpoint_dir: None,
+            graph_memory_budget: None,
+            device: default_cpu_device(),
         }
     }
 }
@@ -337,6 +346,9 @@ pub struct OnlineSession {
     skip: Option<(f64, u64)>,
     finished: bool,
     submitted_cycle: HashMap<u32, u64>,
+    /// The `updated_cycle` of each node when its cube was last computed (with or without a
+    /// sample): an unchanged node's cube is not computed again.
+    examined_cycle: HashMap<u32, u64>,
     submissions: Vec<Submission>,
     consumed: usize,
     published: Option<usize>,
@@ -383,23 +395,23 @@ impl OnlineSession {
         let mut costmap = config.costmap.clone();
         costmap.resolution = config.map.resolution;
         let builder = CostmapBuilder::new(costmap).context("costmap config")?;
-        let front = FrontEnd::new(FrontEndConfig {
+        let mut front = FrontEnd::new(FrontEndConfig {
             map: config.map.clone(),
             colmap: config.colmap.clone(),
             graph: config.graph.clone(),
         })?;
+        front
+            .graph
+            .set_memory_budget(config.graph_memory_budget.clone())
+            .context("graph memory budget")?;
         if let Some(dir) = &config.checkpoint_dir {
             std::fs::create_dir_all(dir).with_context(|| {
                 format!("{}: cannot create the checkpoint directory", dir.display())
             })?;
         }
-        let learner = OnlineLearner::spawn(
-            config.online.clone(),
-            names.clone(),
-            base,
-            &default_cpu_device(),
-        )
-        .context("online learner")?;
+        let learner =
+            OnlineLearner::spawn(config.online.clone(), names.clone(), base, &config.device)
+                .context("online learner")?;
         Ok(Self {
             config,
             names,
@@ -415,6 +427,7 @@ impl OnlineSession {
             skip: None,
             finished: false,
             submitted_cycle: HashMap::new(),
+            examined_cycle: HashMap::new(),
             submissions: Vec::new(),
             consumed: 0,
             published: None,
@@ -463,7 +476,7 @@ impl OnlineSession {
             // members from one base model).
             Ensemble::load_for_features(
                 &model_dir,
-                &default_cpu_device(),
+                &config.device,
                 &feature_names(&config.features),
             )
             .with_context(|| format!("resume {}", model_dir.display()))?
@@ -539,6 +552,9 @@ impl OnlineSession {
                 self.config.graph.ntr_growth_max_permeability,
             )
             .context("graph.ntr_growth_m")?;
+        graph
+            .set_memory_budget(self.config.graph_memory_budget.clone())
+            .context("graph memory budget")?;
         self.front.graph = graph;
         Ok(())
     }
@@ -737,13 +753,30 @@ impl OnlineSession {
 
     /// A completed graph cycle: its training cubes to the learner, online validation of the
     /// newest model on its new nodes, label quality, the graph saved.
+    ///
+    /// Only the cubes of nodes created or changed since their cube was last computed are
+    /// computed and sent: the learner keeps every cube it was sent and takes in only new or
+    /// changed ones, so the others would change nothing, and the cost of a cycle follows
+    /// what changed, not the size of the graph (whose old tiles may be on disk).
     fn graph_cycle(&mut self, mut gc: GraphCycle) -> Result<()> {
         let t = Instant::now();
         let n_features = self.config.features.len();
-        let training = self.front.graph.samples(&self.config.features);
+        let graph = &self.front.graph;
+        let mut cubes = Vec::new();
+        for node in graph.nodes() {
+            if self.examined_cycle.get(&node.id) == Some(&node.updated_cycle) {
+                continue;
+            }
+            self.examined_cycle.insert(node.id, node.updated_cycle);
+            if let Some(s) = graph
+                .sample(node.id, &self.config.features)
+                .with_context(|| format!("training cube of graph node {}", node.id))?
+            {
+                cubes.push(s);
+            }
+        }
         let mut new_nodes = Vec::new();
-        let batch: Vec<OnlineSample> = training
-            .samples
+        let batch: Vec<OnlineSample> = cubes
             .into_iter()
             .map(|s| {
                 let changed = self.submitted_cycle.get(&s.node_id) != Some(&s.updated_cycle);
@@ -775,7 +808,9 @@ impl OnlineSession {
                 f1: s.f1,
             });
         }
-        if !batch.is_empty() {
+        // Every cycle with cubes in the graph reaches the learner (a cycle of replay when none
+        // changed), as when every cube was sent.
+        if !self.submitted_cycle.is_empty() {
             learner.submit(batch).context("online learner")?;
             self.submissions.push(Submission {
                 t_s: gc.t_s,
@@ -786,7 +821,8 @@ impl OnlineSession {
         gc.label_quality = self
             .truth
             .as_ref()
-            .map(|t| LabelQuality::of(&self.front.graph, t));
+            .map(|t| LabelQuality::of(&self.front.graph, t))
+            .transpose()?;
         if let Some(dir) = self.config.checkpoint_dir.clone() {
             let t = Instant::now();
             self.save_checkpoint(&dir)?;
@@ -851,7 +887,9 @@ impl OnlineSession {
                 Some(_) => None,
             };
             if let Some(m) = &model {
-                self.published = Some(report.cycle);
+                // With prequential selection a cycle's model may be held back: the published
+                // one comes from an earlier cycle (or is still the base model).
+                self.published = report.published_cycle.or(self.published);
                 if let Some(dir) = &self.config.checkpoint_dir {
                     let t = Instant::now();
                     save_model(m, &dir.join("model"))?;

@@ -726,3 +726,27 @@ fn a_split_bag_reads_every_file() {
     let mut src = BagSource::new(bag).unwrap();
     assert_eq!(sweeps(&events(&mut src)).len(), 2);
 }
+
+/// Found by `fuzz_bag_mcap`: the Velodyne fixture with a record longer than what is left of
+/// its uncompressed chunk. mcap 0.26's reader panicked on it (a subtraction underflow);
+/// reading it is now an error naming the file, with every configuration the fuzz target tries.
+#[test]
+fn a_record_overrunning_its_chunk_is_an_error_naming_the_file() {
+    let path = data("fuzz_chunk_overrun.mcap");
+    for config in [
+        BagConfig::default(),
+        BagConfig {
+            odometry_topic: "/odom".into(),
+            ..BagConfig::default()
+        },
+    ] {
+        let result = BagSource::open(&path, &config)
+            .map_err(anyhow::Error::from)
+            .and_then(|mut src| {
+                while src.next_event()?.is_some() {}
+                Ok(())
+            });
+        let e = format!("{:#}", result.unwrap_err());
+        assert!(e.contains("fuzz_chunk_overrun.mcap"), "{e}");
+    }
+}

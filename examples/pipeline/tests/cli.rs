@@ -368,6 +368,7 @@ fn run_end_to_end_beats_a_random_model() {
     }
     let v = read_json(&out.join("report.json"));
     check_report_schema(&v);
+    assert_eq!(v["device"], "cpu (flex)");
     assert_eq!(v["graph_cycles"].as_array().unwrap().len(), 3);
     // Two held-out scenes (seeds 1001, 1002), scored together: the final confusion matrix is
     // the sum of the scenes', the final MCC the formula's on it, and every scored voxel has a
@@ -1109,4 +1110,46 @@ fn base_model_simulates_maps_and_trains_in_one_command() {
         &["base-model", "--world", "untuned", "--out", "x"],
         "held out",
     );
+}
+
+/// `--device wgpu` / `--device cuda` in a build without that backend: one line naming the flag
+/// and the feature to build with, exit 2, before any work.
+#[cfg(not(feature = "wgpu"))]
+#[test]
+fn a_device_this_build_lacks_is_an_error_naming_the_feature() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = write_tiny(dir.path());
+    let (c, out) = (cfg.to_str().unwrap(), dir.path().join("out"));
+    let model = dir.path().join("model");
+    std::fs::create_dir_all(&model).unwrap();
+    let (o, m) = (out.to_str().unwrap(), model.to_str().unwrap());
+    let needle = "--device wgpu: this trav-pipeline is built without the wgpu backend; build it with the `wgpu` feature";
+    assert_fails_with(
+        &["run", "--device", "wgpu", "--config", c, "--out", o],
+        needle,
+    );
+    assert_fails_with(
+        &["train", "--device", "wgpu", "--data", c, "--out", o],
+        needle,
+    );
+    assert_fails_with(
+        &["eval", "--device", "wgpu", "--model", m, "--data", c],
+        needle,
+    );
+    assert_fails_with(
+        &[
+            "bench", "conv", "--case", "plane", "--n", "10", "--device", "wgpu",
+        ],
+        needle,
+    );
+    #[cfg(not(feature = "cuda"))]
+    assert_fails_with(
+        &["bench", "conv", "--case", "plane", "--device", "cuda"],
+        "--device cuda: this trav-pipeline is built without the cuda backend; build it with the `cuda` feature",
+    );
+    assert_fails_with(
+        &["bench", "conv", "--case", "plane", "--device", "tpu"],
+        "--device",
+    );
+    assert!(!out.exists(), "nothing written");
 }

@@ -6,10 +6,20 @@
 //! `target/fuzz-last-<target>.bin` (so an abort leaves it on disk); a panic writes it to
 //! `target/fuzz-crash-<target>-<n>.bin` and fails naming that file.
 //!
+//! Memory: the test binary counts every allocation of each thread (a counting global
+//! allocator); one call may allocate at most [`CALL_MEMORY`] bytes beyond what its thread held
+//! before it, so a length field that makes a reader allocate what the input cannot hold fails
+//! the target even when the allocation itself would succeed.
+//!
 //! Budget: `FUZZ_SECONDS` (default 2) seconds per target; `FUZZ_SEED` changes the mutator's
 //! seed (fixed per target otherwise); `FUZZ_VERBOSE=1` prints every refusal.
 #![allow(clippy::unwrap_used, missing_docs)]
+// The counting allocator implements `GlobalAlloc`, an unsafe trait: it forwards every call
+// to `System` unchanged and only adds up sizes.
+#![allow(unsafe_code)]
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -24,6 +34,12 @@ use trav_net::{Ensemble, TravModel, TravNetConfig, default_cpu_device};
 use trav_pipeline::estimator::{read_te_cloud, write_te_cloud};
 use trav_pipeline::ply::read_ply;
 use trav_pipeline::recording::{Recording, Trajectory, read_labels, write_simulation};
+use trav_pipeline::ros::msgs::{
+    Header, TransformStamped, read_bool, read_odometry, read_tf_message,
+};
+use trav_pipeline::ros::pointcloud2::{FieldNames, PointCloud2};
+use trav_pipeline::ros::{Bag, BagConfig, BagSource, TfBuffer, deskew, write_simulation_bag};
+use trav_pipeline::source::Source;
 use voxmap::na::{Isometry3, Point3, Vector3};
 use voxmap::{
     FeatureName, FeatureSet, Ray, VoxMapConfig, VoxelMap, read_voxel_csv, write_voxel_csv,
@@ -34,6 +50,79 @@ use voxmap::{
 const SLOW_CALL: Duration = Duration::from_secs(10);
 /// Mutated inputs are cut to this size so one call stays fast.
 const MAX_INPUT: usize = 1 << 20;
+
+/// What one call may allocate beyond what its thread held before it (inputs are at most
+/// [`MAX_INPUT`]; the readers' largest legitimate use is a few tens of MiB: decoded points,
+/// a burn model).
+const CALL_MEMORY: usize = 256 << 20;
+
+// ---------------------------------------------------------------------------------------------
+// Memory accounting: bytes held and the peak, per thread.
+
+thread_local! {
+    /// Bytes this thread allocated minus those it freed (wraps when it frees what another
+    /// thread allocated; the peak is measured from a baseline, so only differences count).
+    static LIVE: Cell<usize> = const { Cell::new(0) };
+    static PEAK: Cell<usize> = const { Cell::new(0) };
+}
+
+fn account(grow: usize, shrink: usize) {
+    // `try_with`: allocations during a thread's teardown are not counted.
+    let _ = LIVE.try_with(|live| {
+        let now = live.get().wrapping_add(grow).wrapping_sub(shrink);
+        live.set(now);
+        let _ = PEAK.try_with(|peak| {
+            // Compared as signed: LIVE may have wrapped below the baseline.
+            if (now.wrapping_sub(peak.get()) as isize) > 0 {
+                peak.set(now);
+            }
+        });
+    });
+}
+
+/// `System`, with every size added to [`LIVE`] / [`PEAK`] of the calling thread.
+struct Counting;
+
+// SAFETY: every method forwards to `System` with the same arguments; the accounting touches
+// only const-initialised thread-locals without destructors (no allocation, no reentrancy).
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        // Counted before the call: an attempt that fails (and aborts) was still asked for.
+        account(layout.size(), 0);
+        // SAFETY: the caller's contract for `alloc`, passed on.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        account(layout.size(), 0);
+        // SAFETY: as `alloc`.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        account(0, layout.size());
+        // SAFETY: the caller's contract for `dealloc`, passed on.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        account(new_size, layout.size());
+        // SAFETY: the caller's contract for `realloc`, passed on.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static ALLOCATOR: Counting = Counting;
+
+/// Runs `f` and returns what it returned and the most bytes the calling thread held during
+/// it beyond what it held before.
+fn peak_memory<T>(f: impl FnOnce() -> T) -> (T, usize) {
+    let base = LIVE.with(Cell::get);
+    PEAK.with(|p| p.set(base));
+    let out = f();
+    (out, PEAK.with(Cell::get).wrapping_sub(base))
+}
 
 // ---------------------------------------------------------------------------------------------
 // The mutator.
@@ -349,7 +438,7 @@ impl Target<'_> {
             std::fs::write(&last, &data).unwrap();
             std::fs::write(&self.input, &data).unwrap();
             let t = Instant::now();
-            let result = catch_unwind(AssertUnwindSafe(self.read));
+            let (result, memory) = peak_memory(|| catch_unwind(AssertUnwindSafe(self.read)));
             let took = t.elapsed();
             iterations += 1;
             match result {
@@ -387,6 +476,13 @@ impl Target<'_> {
                 took < SLOW_CALL,
                 "{}: one call took {took:?} (input in {})",
                 self.name,
+                last.display()
+            );
+            assert!(
+                memory <= CALL_MEMORY,
+                "{}: one call allocated {memory} bytes for a {}-byte input (input in {})",
+                self.name,
+                data.len(),
                 last.display()
             );
         }
@@ -988,4 +1084,248 @@ fn common_tiny() -> String {
      cube_voxels = 16\n[online]\ncycle_period_s = 4.0\nmin_samples = 2\n[net]\nbase_width = 4\n\
      levels = 2\n[nav]\nenabled = false\n"
         .to_string()
+}
+
+// ---------------------------------------------------------------------------------------------
+// ROS 2 bags and CDR messages. Seeds: the fixture bags written by Python's rosbags
+// (tests/data) and a bag `simulate --format mcap` writes (`write_simulation_bag`).
+
+fn bag_data(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data")
+        .join(name)
+}
+
+/// A quarter second of the small simulation as a bag (zstd chunks, as rosbag2 writes).
+fn simulated_bag(dir: &Path) -> PathBuf {
+    let mut c = small_sim();
+    c.duration_s = 0.25;
+    let bag = dir.join("sim.mcap");
+    write_simulation_bag(&c, &bag).unwrap();
+    bag
+}
+
+/// The serialised messages of type `type_name` in the fixture bags and a simulated bag
+/// (not `bad_cloud.mcap`: a seed must read; tests/bags.rs checks its error).
+fn message_seeds(type_name: &str) -> Vec<Vec<u8>> {
+    let dir = tempfile::tempdir().unwrap();
+    let bags = [
+        bag_data("ouster_bag"),
+        bag_data("velodyne_be.mcap"),
+        simulated_bag(dir.path()),
+    ];
+    let mut seeds = Vec::new();
+    for bag in &bags {
+        let opened = Bag::open(bag, &BagConfig::default()).unwrap();
+        for m in opened.messages() {
+            let m = m.unwrap();
+            // A few of each type and bag keep the seeds varied and the calls fast.
+            if m.type_name == type_name && m.index < 3 {
+                seeds.push(m.data);
+            }
+        }
+    }
+    assert!(!seeds.is_empty(), "no {type_name} message in the seed bags");
+    seeds
+}
+
+/// A target over one CDR message: the decoder sees the file's bytes. A message decoder's
+/// errors name the problem (`CDR: truncated …`, `PointCloud2: …`); the bag reader adds the
+/// file, topic and index (the bag targets check that), so no name is required here.
+fn fuzz_message(name: &str, type_name: &str, decode: &dyn Fn(&[u8]) -> Result<(), String>) {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("message.cdr");
+    let path = input.clone();
+    Target {
+        name,
+        seeds: message_seeds(type_name),
+        text: false,
+        input,
+        names: String::new(),
+        fixup: None,
+        read: &|| decode(&std::fs::read(&path).unwrap()),
+    }
+    .run();
+}
+
+/// A cloud decoded, its points read with the default field names, and deskewed through a
+/// static sensor → odom transform (the per-point times reach the tf lookups).
+#[test]
+fn fuzz_cdr_point_cloud2() {
+    fuzz_message("cdr-pointcloud2", "sensor_msgs/msg/PointCloud2", &|b| {
+        let cloud = PointCloud2::from_cdr(b).map_err(err)?;
+        let decoded = cloud.points(&FieldNames::default()).map_err(err)?;
+        let frame = cloud.header.frame_id.as_str();
+        let mut tf = TfBuffer::new(0.05);
+        if frame != "odom" {
+            let edge = TransformStamped {
+                header: Header {
+                    stamp: 0.0,
+                    frame_id: "odom".into(),
+                },
+                child_frame_id: frame.into(),
+                transform: Isometry3::translation(0.0, 0.0, 1.0),
+            };
+            tf.insert(&edge, true).map_err(err)?;
+        }
+        deskew(&decoded.points, &tf, "odom", frame).map_err(err)?;
+        Ok(())
+    });
+}
+
+/// A tf message decoded, its transforms inserted into a buffer (static and dynamic) and each
+/// looked up at its stamp.
+#[test]
+fn fuzz_cdr_tf_message() {
+    fuzz_message("cdr-tf", "tf2_msgs/msg/TFMessage", &|b| {
+        let transforms = read_tf_message(b).map_err(err)?;
+        let mut dynamic = TfBuffer::new(0.05);
+        let mut statics = TfBuffer::new(0.05);
+        for t in &transforms {
+            dynamic.insert(t, false).map_err(err)?;
+            statics.insert(t, true).map_err(err)?;
+        }
+        for t in &transforms {
+            dynamic
+                .lookup(&t.header.frame_id, &t.child_frame_id, t.header.stamp)
+                .map_err(err)?;
+        }
+        Ok(())
+    });
+}
+
+#[test]
+fn fuzz_cdr_odometry() {
+    fuzz_message("cdr-odometry", "nav_msgs/msg/Odometry", &|b| {
+        let t = read_odometry(b).map_err(err)?;
+        let mut tf = TfBuffer::new(0.05);
+        tf.insert(&t, false).map_err(err)?;
+        tf.lookup(&t.header.frame_id, &t.child_frame_id, t.header.stamp)
+            .map(|_| ())
+            .map_err(err)
+    });
+}
+
+#[test]
+fn fuzz_cdr_bool() {
+    fuzz_message("cdr-bool", "std_msgs/msg/Bool", &|b| {
+        read_bool(b).map(|_| ()).map_err(err)
+    });
+}
+
+/// What `run --bag`, `map --bag` and `bag info` do with a bag at `path`: open it (one pass:
+/// topics, tf, collisions, cloud headers), describe it, plan and stream every event (the
+/// second pass: clouds decoded and deskewed), with the default configuration, with
+/// odometry poses (the Velodyne fixture) and without collision flags, resampled poses.
+fn read_bag(path: &Path) -> Result<(), String> {
+    let configs = [
+        BagConfig::default(),
+        BagConfig {
+            odometry_topic: "/odom".into(),
+            ..BagConfig::default()
+        },
+        BagConfig {
+            collision_topic: String::new(),
+            pose_rate_hz: 20.0,
+            ..BagConfig::default()
+        },
+    ];
+    let mut errors = Vec::new();
+    for config in &configs {
+        let result = (|| -> anyhow::Result<()> {
+            let bag = Bag::open(path, config)?;
+            let _ = bag.info();
+            let mut source = BagSource::new(bag)?;
+            while source.next_event()?.is_some() {}
+            Ok(())
+        })();
+        match result {
+            Ok(()) => return Ok(()),
+            Err(e) => errors.push(err_anyhow(e)),
+        }
+    }
+    // Each error must name the bag: the last one is checked by the harness, the others here.
+    let last = errors.pop().unwrap_or_default();
+    if let Some(e) = errors
+        .iter()
+        .find(|e| !e.contains(&path.display().to_string()))
+    {
+        panic!("a bag error does not name {}: {e}", path.display());
+    }
+    Err(last)
+}
+
+/// Bare `.mcap` files: the rosbags fixtures (uncompressed chunks, so mutations reach the
+/// message decoders) and a simulated bag (zstd chunks: the decompressor's inputs).
+#[test]
+fn fuzz_bag_mcap() {
+    let dir = tempfile::tempdir().unwrap();
+    let seeds = vec![
+        std::fs::read(bag_data("velodyne_be.mcap")).unwrap(),
+        std::fs::read(bag_data("ouster_bag/ouster_bag.mcap")).unwrap(),
+        std::fs::read(simulated_bag(dir.path())).unwrap(),
+    ];
+    let input = dir.path().join("input.mcap");
+    let path = input.clone();
+    Target {
+        name: "bag-mcap",
+        seeds,
+        text: false,
+        names: input.display().to_string(),
+        input,
+        fixup: None,
+        read: &|| read_bag(&path),
+    }
+    .run();
+}
+
+/// A rosbag2 directory whose `metadata.yaml` is mutated (storage, the file list: missing,
+/// absolute, outside the directory), its `.mcap` files the rosbags fixture's and ours.
+#[test]
+fn fuzz_bag_metadata_yaml() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("ouster_bag");
+    std::fs::create_dir(&bag).unwrap();
+    std::fs::copy(
+        bag_data("ouster_bag/ouster_bag.mcap"),
+        bag.join("ouster_bag.mcap"),
+    )
+    .unwrap();
+    let seed = std::fs::read(bag_data("ouster_bag/metadata.yaml")).unwrap();
+    let ours = dir.path().join("ours");
+    let mut c = small_sim();
+    c.duration_s = 0.1;
+    write_simulation_bag(&c, &ours).unwrap();
+    // Our metadata.yaml lists ours_0.mcap: both bags' files sit in the directory.
+    std::fs::copy(ours.join("ours_0.mcap"), bag.join("ours_0.mcap")).unwrap();
+    let our_seed = std::fs::read(ours.join("metadata.yaml")).unwrap();
+    let names = bag.display().to_string();
+    let path = bag.clone();
+    Target {
+        name: "bag-metadata",
+        seeds: vec![seed, our_seed],
+        text: true,
+        input: bag.join("metadata.yaml"),
+        names,
+        fixup: None,
+        read: &|| read_bag(&path),
+    }
+    .run();
+}
+
+/// The bags `fuzz_bag_mcap` found, read as the target reads them: an error naming the file,
+/// within the per-call memory limit, no panic.
+/// - `fuzz_chunk_overrun.mcap`: a record longer than what is left of its chunk (mcap 0.26's
+///   reader panicked on a subtraction underflow).
+/// - `fuzz_length_bomb.mcap`: a channel record whose topic length claims 1.9·10^9 bytes
+///   (the record parser allocated 1.9 GB for the 13 kB file).
+#[test]
+fn fuzz_found_bags_are_errors_in_bounded_memory() {
+    for name in ["fuzz_chunk_overrun.mcap", "fuzz_length_bomb.mcap"] {
+        let path = bag_data(name);
+        let (result, memory) = peak_memory(|| read_bag(&path));
+        let e = result.unwrap_err();
+        assert!(e.contains(name), "{e}");
+        assert!(memory <= CALL_MEMORY, "{name}: {memory} bytes");
+    }
 }

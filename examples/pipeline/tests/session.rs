@@ -139,7 +139,7 @@ fn a_session_driven_out_of_order_builds_the_same_graph_learns_and_answers_querie
     let (a, b) = (reference.graph(), session.graph());
     assert_eq!(a.nodes().len(), b.nodes().len());
     assert!(!a.nodes().is_empty());
-    assert_eq!(a.voxels().len(), b.voxels().len());
+    assert_eq!(a.voxels().unwrap().len(), b.voxels().unwrap().len());
     assert_eq!(reference.graph_cycles().len(), session.graph_cycles().len());
     assert_eq!(
         session.graph_cycles().len(),
@@ -283,6 +283,7 @@ fn the_default_session_learns_as_well_as_run() {
     let voxels: Vec<trav_pipeline::data::LabelledVoxel> = held_out
         .graph()
         .voxels()
+        .unwrap()
         .into_iter()
         .filter(|(_, g)| ograph::VoxelFilter::WithReturns.keeps(&g.voxel))
         .map(|(k, g)| (k, g.voxel, truth.get(&k).map(|l| l.label())))

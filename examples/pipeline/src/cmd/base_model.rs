@@ -146,6 +146,7 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
         resolution,
         validation: 0.0,
         progress: true,
+        device: super::DeviceArg::Cpu,
     };
     let train = train_model(&csvs, &set, &setup, &model)?;
     let provenance = Provenance {

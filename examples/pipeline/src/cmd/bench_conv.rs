@@ -1,5 +1,5 @@
-//! `bench conv`: one submanifold 3×3×3 convolution, trav-net's generic burn path against its
-//! fast faer path, forward and forward + backward.
+//! `bench conv`: one submanifold 3×3×3 convolution, trav-net's generic burn path (on the CPU or
+//! the `--device`) against its fast faer path (CPU), forward and forward + backward.
 
 use std::time::Instant;
 
@@ -10,9 +10,11 @@ use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use trav_net::burn::tensor::{Tensor, TensorData};
 use trav_net::{
-    CoordSet, DeviceKernelMap, Parallelism, default_cpu_device, dense_coords, fast_conv_backward,
-    fast_conv_forward, plane_coords, submanifold_conv,
+    CoordSet, DeviceKernelMap, Parallelism, dense_coords, fast_conv_backward, fast_conv_forward,
+    plane_coords, submanifold_conv,
 };
+
+use super::{DeviceArg, open_device};
 
 /// Timed repetitions per measure (the median is reported, after one warm-up).
 const REPS: usize = 7;
@@ -42,6 +44,10 @@ pub struct BenchConvArgs {
     /// Output channels.
     #[arg(long, default_value_t = 32)]
     cout: usize,
+    /// Where the generic path runs: `cpu`, or `wgpu` / `cuda` in a build with that feature
+    /// (the fast path is CPU-only and always runs on the CPU).
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    device: DeviceArg,
 }
 
 /// The JSON line of `bench conv` (median milliseconds).
@@ -60,6 +66,11 @@ pub struct ConvBenchReport {
     /// Threads: the fast path's pool and rayon's global pool, which the generic path's kernels
     /// use too (`--threads`, 0 = all cores).
     pub threads: usize,
+    /// The device of the generic path (`cpu (flex)`, `wgpu (ADAPTER)`).
+    pub device: String,
+    /// How the generic path gathers and scatters rows on that device (`Select` on the CPU,
+    /// `GatherScatter` on a GPU: trav-net's `RowIndexing`).
+    pub indexing: String,
     /// Generic burn path, forward.
     pub generic_fwd_ms: f64,
     /// Generic burn path, forward + backward (input and weight gradients).
@@ -84,23 +95,27 @@ fn median_ms(mut f: impl FnMut()) -> f64 {
 }
 
 /// Times one 3×3×3 submanifold layer on `n` sites of `case` (random inputs and weights, seed
-/// 0): the generic burn path on the default CPU device against the fast path on `threads`
-/// threads.
+/// 0): the generic burn path on `device` against the fast path on `threads` threads. Every
+/// generic measure reads its result back to the host, so a GPU's time includes finishing its
+/// queue (and the read-back of `[n, cout]` floats).
 ///
 /// # Errors
-/// `n`, `cin`, `cout` or `threads` of 0; a thread pool that cannot be built.
+/// `n`, `cin`, `cout` or `threads` of 0; a device this build or machine lacks; a thread pool
+/// that cannot be built.
 pub fn bench_conv(
     case: BenchCase,
     n: usize,
     cin: usize,
     cout: usize,
     threads: usize,
+    device: DeviceArg,
 ) -> Result<ConvBenchReport> {
     if n == 0 || cin == 0 || cout == 0 || threads == 0 {
         bail!(
             "bench conv: --n, --cin, --cout and --threads must be positive (got {n}, {cin}, {cout}, {threads})"
         );
     }
+    let (device, device_name) = open_device(device)?;
     let coords = match case {
         BenchCase::Plane => plane_coords(n),
         BenchCase::Dense => dense_coords(n),
@@ -122,7 +137,6 @@ pub fn bench_conv(
         Parallelism::Threads(threads)
     };
     Ok(pool.install(|| {
-        let device = default_cpu_device();
         let ad = device.clone().autodiff();
         let dmap = DeviceKernelMap::new(map.clone(), &device);
         let admap = DeviceKernelMap::new(map.clone(), &ad);
@@ -156,6 +170,8 @@ pub fn bench_conv(
             cin,
             cout,
             threads,
+            device: device_name,
+            indexing: format!("{:?}", dmap.indexing),
             generic_fwd_ms,
             generic_fwd_bwd_ms,
             fast_fwd_ms,
@@ -172,7 +188,7 @@ pub fn cmd_bench_conv(a: &BenchConvArgs, threads: usize) -> Result<()> {
     } else {
         threads
     };
-    let report = bench_conv(a.case, a.n, a.cin, a.cout, threads)?;
+    let report = bench_conv(a.case, a.n, a.cin, a.cout, threads, a.device)?;
     println!("{}", serde_json::to_string(&report)?);
     Ok(())
 }

@@ -131,6 +131,12 @@ const RUN_TOP: Docs = &[
          docs/reference/bags.md); ignored without `--bag`.",
     ),
     (
+        "memory",
+        "How much memory the graph may hold: beyond its budget the voxel tiles the updates \
+         left alone longest are written to a spill file and read back when needed, bit for \
+         bit (the graph file is the same).",
+    ),
+    (
         "node",
         "The live ROS 2 node of `trav-pipeline node` (DDS; docs/reference/node.md): node \
          name, domain, topics, frames, QoS and rates; ignored by the other commands.",
@@ -487,6 +493,24 @@ const ONLINE: Docs = &[
         "base_anchor",
         "L2-SP strength of a base model's (bm1-*) fine-tuning: every step adds base_anchor / 2          times the summed squared distance of the trainable weights from the base model's to          the loss, per squared weight unit (0 = plain fine-tuning).",
     ),
+    (
+        "base_trainable",
+        "Which weights a base model's (bm1-*) fine-tuning updates: `all`, `decoder` (the up \
+         blocks and the head; the base's encoder stays as pre-trained) or `head` (the logit \
+         head only).",
+    ),
+    (
+        "selection",
+        "Which cycles' models are published: `latest` (every cycle's, as the paper) or \
+         `prequential` (a cycle's model is held back and published only when its class-balanced \
+         log-loss on the next cycle's new samples, unseen by both, is no worse than the \
+         published model's).",
+    ),
+    (
+        "selection_margin",
+        "With `selection = \"prequential\"`: how much higher a held-back model's log-loss may be \
+         than the published model's and still replace it, nats per voxel (0 = never worse).",
+    ),
 ];
 
 const STRATEGY: Docs = &[
@@ -612,6 +636,23 @@ const NET_SETUP: Docs = &[
         "convs_per_level",
         "Submanifold convolutions per level of the online network, count (unset: \
          `online.net.convs_per_level`).",
+    ),
+];
+
+const MEMORY: Docs = &[
+    (
+        "graph_budget_mb",
+        "The graph's memory budget, MB (10^6 bytes): with more in memory, tiles of 16 × 16 \
+         voxel columns are evicted, those written longest ago first, down to three quarters of \
+         it; 0 = no budget. At least 1 when set. The default run's graph takes about 79 kB per \
+         square metre covered (19.4 MB after 8 minutes), so the default keeps about 3200 m² \
+         in memory.",
+    ),
+    (
+        "spill_dir",
+        "Directory of the spill file (`ograph-spill-PID-N.bin`; on Unix unlinked as soon as it \
+         is open, so even a killed run leaves none; elsewhere removed at the end); empty = the \
+         output directory (`--out`).",
     ),
 ];
 
@@ -1157,6 +1198,7 @@ fn run_docs() -> Vec<(String, Docs)> {
             ("nav.baseline", RIGID_WORLD),
             ("bag", BAG),
             ("bag.fields", BAG_FIELDS),
+            ("memory", MEMORY),
             ("node", NODE),
             ("node.fields", BAG_FIELDS),
             ("node.qos", NODE_QOS),

@@ -6,11 +6,10 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
-use trav_net::{
-    Ensemble, Sample, StandardScaler, TrainConfig, Trainer, TravNetConfig, default_cpu_device,
-};
+use trav_net::{Ensemble, Sample, StandardScaler, TrainConfig, Trainer, TravNetConfig};
 use voxmap::FeatureSet;
 
+use super::{DeviceArg, open_device};
 use trav_pipeline::data::{
     CUBE_VOXELS, PREDICT_TILE_VOXELS, feature_names, feature_set_of, model_context,
     read_labelled_csv, read_labelled_csvs, score, tile, tile_with_context,
@@ -48,6 +47,9 @@ pub struct TrainArgs {
     /// Voxel size of the CSVs, metres.
     #[arg(long, default_value_t = 0.1)]
     resolution: f64,
+    /// Where the network trains: `cpu`, or `wgpu` / `cuda` in a build with that feature.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    device: DeviceArg,
     /// Output model directory.
     #[arg(long)]
     out: PathBuf,
@@ -70,6 +72,8 @@ pub struct TrainSummary {
     pub final_loss: f64,
     /// Training time, seconds.
     pub seconds: f64,
+    /// The device that trained (`cpu (flex)`, `wgpu (ADAPTER)`).
+    pub device: String,
     /// Scores on the validation cubes (`--validation` > 0).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub validation: Option<ValidationScores>,
@@ -103,6 +107,8 @@ pub struct TrainSetup {
     pub validation: f64,
     /// Show a progress bar (epoch, loss) on stderr.
     pub progress: bool,
+    /// Where the network trains.
+    pub device: DeviceArg,
 }
 
 /// Runs `train`.
@@ -116,6 +122,7 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
         resolution: a.resolution,
         validation: a.validation,
         progress: !a.quiet,
+        device: a.device,
     };
     let summary = train_model(&a.data, &set, &setup, &a.out)?;
     eprintln!(
@@ -131,8 +138,9 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
 /// loss), and saves it to `out`.
 ///
 /// # Errors
-/// `epochs` 0 or a validation fraction outside [0, 0.9]; unreadable or malformed CSVs, no
-/// training cube, an invalid network shape, an unwritable `out`.
+/// `epochs` 0 or a validation fraction outside [0, 0.9]; a device this build or machine lacks;
+/// unreadable or malformed CSVs, no training cube, an invalid network shape, an unwritable
+/// `out`.
 pub fn train_model(
     data: &[PathBuf],
     set: &FeatureSet,
@@ -143,6 +151,7 @@ pub fn train_model(
         bail!("--epochs 0: train at least one epoch");
     }
     super::check_output_dir(out, "--out")?;
+    let (device, device_name) = open_device(setup.device)?;
     if !(setup.validation.is_finite() && (0.0..=0.9).contains(&setup.validation)) {
         bail!(
             "--validation {}: must be a fraction in [0, 0.9]",
@@ -183,7 +192,6 @@ pub fn train_model(
             held_out.len()
         );
     }
-    let device = default_cpu_device();
     let lr = train.lr;
     let scaler = StandardScaler::fit(&samples, net.in_features)?;
     let mut trainer = Trainer::new(net.try_init(&device)?, net.clone(), scaler, train, &device)?;
@@ -229,6 +237,7 @@ pub fn train_model(
         epochs: fit.epoch_losses.len(),
         final_loss: fit.epoch_losses.last().copied().unwrap_or(f64::NAN),
         seconds: fit.seconds,
+        device: device_name,
         validation,
     })
 }
@@ -271,6 +280,9 @@ pub struct EvalArgs {
     /// Voxel size of the CSV, metres.
     #[arg(long, default_value_t = 0.1)]
     resolution: f64,
+    /// Where the network predicts: `cpu`, or `wgpu` / `cuda` in a build with that feature.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    device: DeviceArg,
 }
 
 /// `eval`'s JSON line.
@@ -288,6 +300,8 @@ struct EvalReport {
     threshold: f32,
     /// Confusion matrix (positive = TR).
     confusion: trav_net::ConfusionMatrix,
+    /// The device that predicted (`cpu (flex)`, `wgpu (ADAPTER)`).
+    device: String,
 }
 
 /// Runs `eval`.
@@ -299,7 +313,7 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
         );
     }
     super::check_input_dir(&a.model, "--model", "model directory")?;
-    let device = default_cpu_device();
+    let (device, device_name) = open_device(a.device)?;
     let model = Ensemble::load(&a.model, &device)?;
     let names = model.members.first().map(|m| m.feature_names.clone());
     let set = feature_set_of(&names.unwrap_or_default(), &a.model)?;
@@ -321,6 +335,7 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
             n: s.n,
             threshold: a.threshold,
             confusion: s.confusion,
+            device: device_name,
         })?
     );
     Ok(())

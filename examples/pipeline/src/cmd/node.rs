@@ -118,6 +118,7 @@ pub fn run(a: &NodeArgs) -> Result<()> {
     let mut session_config = config.session(boxes)?;
     session_config.reorder_window_s = config.node.reorder_window_s;
     session_config.checkpoint_dir = Some(a.out.clone());
+    session_config.graph_memory_budget = config.memory.graph_budget(&a.out);
     let base_copy = base.clone();
     let mut session = OnlineSession::new(session_config, base)?;
 

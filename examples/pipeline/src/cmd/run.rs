@@ -22,10 +22,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
 use ograph::VoxelFilter;
 use serde_json::json;
-use trav_net::{
-    ConfusionMatrix, CycleMode, Ensemble, InitSource, Sample, Strategy, TravModel,
-    default_cpu_device,
-};
+use trav_net::{ConfusionMatrix, CycleMode, Ensemble, InitSource, Sample, Strategy, TravModel};
 use trav_pipeline::data::{
     LabelledVoxel, PREDICT_TILE_VOXELS, feature_names, networks_context, read_labelled_csv, score,
     tile_with_context,
@@ -40,8 +37,8 @@ use voxmap::{FeatureSet, VoxelKey};
 use crate::config::{RunConfig, SceneArg};
 use crate::nav::{NavReport, NavSetup, Navigation, navigate};
 use crate::report::{
-    CycleRow, Metrics, Report, SceneMetrics, SourceErrors, TestInfo, html, top_view_png,
-    write_atomic,
+    CycleRow, MemorySummary, Metrics, Report, SceneMetrics, SourceErrors, TestInfo, html,
+    top_view_png, write_atomic,
 };
 
 /// `run`.
@@ -119,6 +116,10 @@ pub struct RunArgs {
     /// docs/reference/config.md); missing keys keep the defaults.
     #[arg(long)]
     config: Option<PathBuf>,
+    /// Where the network trains and predicts: `cpu`, or `wgpu` / `cuda` in a build with that
+    /// feature (report.json's `device` says which ran).
+    #[arg(long, value_enum, default_value_t = super::DeviceArg::Cpu)]
+    device: super::DeviceArg,
     /// Output directory.
     #[arg(long, default_value = "out")]
     pub(crate) out: PathBuf,
@@ -182,14 +183,15 @@ struct TestScene {
 fn graph_test_voxels(
     front: &FrontEnd,
     label: impl Fn(&VoxelKey) -> Option<u8>,
-) -> Vec<LabelledVoxel> {
-    front
+) -> Result<Vec<LabelledVoxel>> {
+    Ok(front
         .graph
         .voxels()
+        .context("the test scene's graph")?
         .into_iter()
         .filter(|(_, g)| VoxelFilter::WithReturns.keeps(&g.voxel))
         .map(|(k, g)| (k, g.voxel, label(&k)))
-        .collect()
+        .collect())
 }
 
 /// A spinner for a long stage without a known length (hidden with `--quiet`).
@@ -240,7 +242,7 @@ fn build_test_set(
         let bar = spinner(a.quiet, "mapping the held-out set");
         front.run_to_end(&mut src)?;
         bar.finish_and_clear();
-        let voxels = graph_test_voxels(&front, |k| gt.get(k).copied());
+        let voxels = graph_test_voxels(&front, |k| gt.get(k).copied())?;
         parts.push((format!("recording {}", dir.display()), voxels, None));
         kind = "recording";
     } else {
@@ -277,7 +279,7 @@ fn build_test_set(
                 sim_cfg.scene.size.y,
                 config.test.minutes
             );
-            let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()));
+            let voxels = graph_test_voxels(&front, |k| gt.get(k).map(|l| l.label()))?;
             let sources: Vec<_> = voxels.iter().map(|(k, _, _)| gt.source(k)).collect();
             parts.push((name, voxels, Some(sources)));
         }
@@ -463,7 +465,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     config.online.net = config.online_net().with_in_features(set.len());
     // The configuration as run: strategy and network shape settled.
     let provenance = provenance_start.with_config(&config);
-    let device = default_cpu_device();
+    let (device, device_name) = super::open_device(a.device)?;
     let base = match (&base_model, strategy.init) {
         // An ensemble's members all continue from its first (the learner starts its K members
         // from one base model).
@@ -569,6 +571,8 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let (t0, duration) = source.span();
     let mut session_config = config.session(source.robot_boxes())?;
     session_config.checkpoint_dir = Some(a.out.clone());
+    session_config.graph_memory_budget = config.memory.graph_budget(&a.out);
+    session_config.device = device.clone();
     let base_model_copy = base.clone();
     let mut session = OnlineSession::new(session_config, base)?;
     if let Some(g) = resumed {
@@ -775,11 +779,13 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     let report = Report {
         navigation,
         source: source_name,
+        device: device_name,
         strategy: strategy.to_string(),
         features: names,
         test: test.info,
         random_model: random_scores.as_ref().map(metrics),
         cycles: rows,
+        memory: MemorySummary::at_end(&summary.graph, &graph_cycles),
         graph_cycles,
         final_: final_eval.as_ref().map(|e| metrics(&e.scores)),
         final_by_source: final_eval
@@ -810,10 +816,11 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         _ => "not scored (--no-test)".to_string(),
     };
     say(&format!(
-        "{}: {} over {}, {scores}, {wall_s:.0} s",
+        "{}: {} over {}, {scores}, {wall_s:.0} s on {}",
         a.out.display(),
         plural(report.cycles.len(), "training cycle"),
         plural(report.graph_cycles.len(), "graph cycle"),
+        report.device,
     ));
     Ok(())
 }

@@ -38,6 +38,14 @@ pub const ROBOT_METADATA: &str = "trav_pipeline.robot";
 
 /// No MCAP record may be longer than this (an absurd length is an error, not an allocation).
 const RECORD_LIMIT: usize = 1 << 30;
+/// Nor longer than this many times its file (at least 1 MiB of it): a record beyond the file
+/// can only come out of a compressed chunk, and lidar data compresses a few times, not 64.
+/// The reader allocates a record's claimed length before reading it, so a length field
+/// mutated within the 1 GiB limit would otherwise allocate up to 1 GiB for a small file.
+const RECORD_FILE_RATIO: usize = 64;
+/// Pose samples a plan may hold at `bag.pose_rate_hz` (80 MB; 27 hours at 100 Hz): a span
+/// beyond it comes from a stamp far off, not from a recording.
+const MAX_POSE_SAMPLES: f64 = 1e7;
 
 /// Which topics, frames and fields of a bag the pipeline reads (`[bag]` of the run config;
 /// docs/reference/bags.md).
@@ -206,6 +214,64 @@ impl BagMessage {
     }
 }
 
+/// Whether every length-prefixed field of an MCAP schema, channel or metadata record fits in
+/// the bytes left of `data` (strings and byte arrays: a u32 length; maps: a u32 byte length
+/// of string pairs). Other records have no length field to check.
+fn lengths_fit(opcode: u8, data: &[u8]) -> bool {
+    use mcap::records::op;
+    fn take<'a>(b: &mut &'a [u8], n: usize) -> Option<&'a [u8]> {
+        if n > b.len() {
+            return None;
+        }
+        let (head, rest) = b.split_at(n);
+        *b = rest;
+        Some(head)
+    }
+    fn len32(b: &mut &[u8]) -> Option<usize> {
+        let raw = take(b, 4)?;
+        Some(u32::from_le_bytes([raw[0], raw[1], raw[2], raw[3]]) as usize)
+    }
+    fn bytes(b: &mut &[u8]) -> Option<()> {
+        let n = len32(b)?;
+        take(b, n).map(|_| ())
+    }
+    fn map(b: &mut &[u8]) -> Option<()> {
+        let n = len32(b)?;
+        let mut inner = take(b, n)?;
+        while !inner.is_empty() {
+            bytes(&mut inner)?;
+            bytes(&mut inner)?;
+        }
+        Some(())
+    }
+    let mut b = data;
+    let fits = match opcode {
+        op::SCHEMA => take(&mut b, 2)
+            .and_then(|_| bytes(&mut b))
+            .and_then(|_| bytes(&mut b))
+            .and_then(|_| bytes(&mut b)),
+        op::CHANNEL => take(&mut b, 4)
+            .and_then(|_| bytes(&mut b))
+            .and_then(|_| bytes(&mut b))
+            .and_then(|_| map(&mut b)),
+        op::METADATA => bytes(&mut b).and_then(|_| map(&mut b)),
+        _ => Some(()),
+    };
+    fits.is_some()
+}
+
+/// One step of the MCAP reader, owned (so that a panic inside the reader stays contained).
+enum Step {
+    /// The file ended.
+    End,
+    /// The reader failed.
+    Failed(mcap::McapError),
+    /// The reader wants this many more bytes.
+    Read(usize),
+    /// A record: opcode and body.
+    Record(u8, Vec<u8>),
+}
+
 /// The messages of a bag's files in file order, read with bounded memory.
 struct Messages {
     files: Vec<PathBuf>,
@@ -249,8 +315,14 @@ impl Messages {
                     path: path.clone(),
                     source,
                 })?;
+                let file_len = file.metadata().map_or(0, |m| m.len());
+                let limit = usize::try_from(file_len)
+                    .unwrap_or(usize::MAX)
+                    .max(1 << 20)
+                    .saturating_mul(RECORD_FILE_RATIO)
+                    .min(RECORD_LIMIT);
                 let reader = LinearReader::new_with_options(
-                    LinearReaderOptions::default().with_record_length_limit(RECORD_LIMIT),
+                    LinearReaderOptions::default().with_record_length_limit(limit),
                 );
                 self.current = Some((file, reader));
                 self.next_file += 1;
@@ -265,15 +337,41 @@ impl Messages {
             let Some((file, reader)) = self.current.as_mut() else {
                 continue;
             };
-            let event = match reader.next_event() {
-                None => {
+            // mcap 0.26's reader panics on some malformed chunks (in debug builds: a record
+            // longer than what is left of its uncompressed chunk underflows a subtraction;
+            // release builds wrap and read on). Its calls are isolated here and a panic is an
+            // error naming the file; the reader is not used again after one.
+            let step = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                match reader.next_event() {
+                    None => Step::End,
+                    Some(Err(e)) => Step::Failed(e),
+                    Some(Ok(LinearReadEvent::ReadRequest(n))) => Step::Read(n),
+                    Some(Ok(LinearReadEvent::Record { data, opcode })) => {
+                        Step::Record(opcode, data.to_vec())
+                    }
+                }
+            }));
+            let (opcode, data) = match step {
+                Err(panic) => {
+                    self.current = None;
+                    let why = panic
+                        .downcast_ref::<&str>()
+                        .map(|s| s.to_string())
+                        .or_else(|| panic.downcast_ref::<String>().cloned())
+                        .unwrap_or_default();
+                    return Err(RosError::Bag {
+                        path,
+                        message: format!(
+                            "MCAP: a malformed record or chunk made the mcap reader fail ({why})"
+                        ),
+                    });
+                }
+                Ok(Step::End) => {
                     self.current = None;
                     continue;
                 }
-                Some(e) => e.map_err(mcap_err)?,
-            };
-            let (opcode, data) = match event {
-                LinearReadEvent::ReadRequest(n) => {
+                Ok(Step::Failed(e)) => return Err(mcap_err(e)),
+                Ok(Step::Read(n)) => {
                     let buf = reader.insert(n);
                     let k = file.read(buf).map_err(|source| RosError::Io {
                         path: path.clone(),
@@ -282,9 +380,29 @@ impl Messages {
                     reader.notify_read(k);
                     continue;
                 }
-                LinearReadEvent::Record { data, opcode } => (opcode, data),
+                Ok(Step::Record(opcode, data)) => (opcode, data),
             };
-            match mcap::parse_record(opcode, data).map_err(mcap_err)? {
+            // Only the records read below are parsed: the parser allocates what a record's
+            // count fields claim before checking them against the record's length, so a
+            // corrupt index or statistics record (never used here) would allocate gigabytes
+            // (found by `fuzz_bag_mcap`: 1.9 GB for a 13 kB file).
+            use mcap::records::op;
+            if ![op::SCHEMA, op::CHANNEL, op::MESSAGE, op::METADATA].contains(&opcode) {
+                continue;
+            }
+            // Nor is a record whose length fields claim more than it holds (the parser would
+            // allocate them first: a schema's data length of 1.9·10^9 in the same fuzz input).
+            if !lengths_fit(opcode, &data) {
+                return Err(RosError::Bag {
+                    path,
+                    message: format!(
+                        "MCAP: a length field of a record (opcode {opcode:#04x}, {} bytes) \
+                         claims more than the record holds",
+                        data.len()
+                    ),
+                });
+            }
+            match mcap::parse_record(opcode, &data).map_err(mcap_err)? {
                 mcap::records::Record::Schema { header, .. } => {
                     self.schemas
                         .insert(header.id, (header.name, header.encoding));
@@ -611,7 +729,16 @@ impl Bag {
         let pose_times: Vec<f64> = if c.pose_rate_hz > 0.0 {
             // The span in f64 seconds near 1.7e9 is off by up to 0.24 µs: a sample at the
             // last stamp counts.
-            let n = ((last - first) * c.pose_rate_hz + 1e-6).floor() as usize;
+            let samples = ((last - first) * c.pose_rate_hz + 1e-6).floor();
+            if !samples.is_finite() || samples >= MAX_POSE_SAMPLES {
+                return Err(self.error(format!(
+                    "bag.pose_rate_hz = {} over the tf span {first:.6}–{last:.6} s of `{}` → \
+                     `{}` gives {samples:.0} pose samples, more than {MAX_POSE_SAMPLES:.0}: a \
+                     stamp is far off (or lower bag.pose_rate_hz)",
+                    c.pose_rate_hz, c.fixed_frame, c.base_frame
+                )));
+            }
+            let n = samples as usize;
             (0..=n).map(|i| first + i as f64 / c.pose_rate_hz).collect()
         } else {
             stamps
@@ -925,6 +1052,62 @@ impl Source for BagSource {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    /// A bag of one cloud topic and a tf chain odom → base_link (dynamic, stamps `first` and
+    /// `last`) → lidar (static), planned at 20 Hz without collision flags.
+    fn plan_of(first: f64, last: f64) -> Result<Plan> {
+        use crate::ros::msgs::{Header, TransformStamped};
+        let edge = |t: f64, parent: &str, child: &str| TransformStamped {
+            header: Header {
+                stamp: t,
+                frame_id: parent.into(),
+            },
+            child_frame_id: child.into(),
+            transform: nalgebra::Isometry3::identity(),
+        };
+        let mut tf = TfBuffer::new(0.05);
+        tf.insert(&edge(first, "odom", "base_link"), false)?;
+        tf.insert(&edge(last, "odom", "base_link"), false)?;
+        tf.insert(&edge(0.0, "base_link", "lidar"), true)?;
+        let topic = |name: &str, type_name: &str, frames: &[&str]| TopicInfo {
+            topic: name.into(),
+            type_name: type_name.into(),
+            encoding: "cdr".into(),
+            count: 1,
+            span: (first, last),
+            frames: frames.iter().map(|f| f.to_string()).collect(),
+        };
+        let bag = Bag {
+            path: PathBuf::from("far.mcap"),
+            files: vec![PathBuf::from("far.mcap")],
+            topics: vec![
+                topic("/points", POINT_CLOUD2, &["lidar"]),
+                topic("/tf", TF_MESSAGE, &[]),
+            ],
+            tf,
+            collisions: Vec::new(),
+            robot: None,
+            config: BagConfig {
+                collision_topic: String::new(),
+                pose_rate_hz: 20.0,
+                ..BagConfig::default()
+            },
+        };
+        bag.plan()
+    }
+
+    /// A tf stamp 2·10^9 s after the first at 20 Hz would be 4·10^10 pose samples (320 GB):
+    /// refused before allocating, naming the key; a span of 1 s gives its 21 samples.
+    #[test]
+    fn a_far_stamp_with_a_pose_rate_is_an_error_not_an_allocation() {
+        assert_eq!(plan_of(1.0, 2.0).unwrap().pose_times.len(), 21);
+        let e = plan_of(1.0, 2.0e9).unwrap_err().to_string();
+        assert!(
+            e.contains("far.mcap") && e.contains("bag.pose_rate_hz"),
+            "{e}"
+        );
+        assert!(e.contains("pose samples"), "{e}");
+    }
 
     #[test]
     fn metadata_yaml_lists() {

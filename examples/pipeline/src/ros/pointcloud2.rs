@@ -323,6 +323,11 @@ impl<'a> PointCloud2<'a> {
             time_field: ft.map(|f| f.name.clone()),
         };
         let (step, row_step) = (self.point_step as usize, self.row_step as usize);
+        if self.is_empty() {
+            // `height` may be up to 2^32 rows of width 0 (an empty `data` allows it): no
+            // loop over rows that hold nothing.
+            return Ok(out);
+        }
         for row in 0..self.height as usize {
             for col in 0..self.width as usize {
                 let start = row * row_step + col * step;
@@ -433,6 +438,23 @@ mod tests {
         w.byte_sequence(data);
         w.bool(false);
         w.finish()
+    }
+
+    /// 2^32 − 1 rows of width 0 (row_step 0, no data: a consistent layout) decode at once to
+    /// no point: no loop over empty rows (a hang of minutes before).
+    #[test]
+    fn billions_of_empty_rows_decode_at_once() {
+        let xyz = [
+            field("x", 0, Datatype::Float32),
+            field("y", 4, Datatype::Float32),
+            field("z", 8, Datatype::Float32),
+        ];
+        let b = message((1, 0), &xyz, false, u32::MAX, 0, 12, 0, &[]);
+        let cloud = PointCloud2::from_cdr(&b).unwrap();
+        let start = std::time::Instant::now();
+        let decoded = cloud.points(&FieldNames::default()).unwrap();
+        assert!(decoded.points.is_empty() && decoded.non_finite == 0);
+        assert!(start.elapsed().as_secs_f64() < 1.0, "{:?}", start.elapsed());
     }
 
     /// Every datatype as a coordinate or attribute, big and little endian, with padding
