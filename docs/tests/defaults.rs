@@ -59,6 +59,7 @@ fn default_online_learner_warms_up_averages_and_fits_its_cycle() {
     assert_eq!(c.lr_warmup_steps, 100);
     assert_eq!(c.train.ema_decay, 0.99);
     assert_eq!(c.train.batch_size, 16);
+    assert_eq!(c.replay_capacity, 256, "a bounded replay set");
     assert!(
         c.cycle_period_s < 40.0,
         "the budget leaves room for the step in flight"
@@ -130,6 +131,7 @@ fn online_paper_is_the_papers_values() {
     assert_eq!(c.n_adapt, 40);
     assert_eq!(c.cycle_period_s, 40.0);
     assert_eq!(c.lr_warmup_steps, 0);
+    assert_eq!(c.replay_capacity, 0, "the paper keeps every cube");
     let t: &TrainConfig = &c.train;
     assert_eq!((t.lr, t.fine_tune_lr, t.weight_decay), (5e-4, 1e-4, 9e-4));
     assert_eq!((t.batch_size, t.epochs, t.patience), (64, 150, 2));

@@ -103,6 +103,13 @@ pub struct OGraphConfig {
     /// misses)) is at most this: growth follows matter that stops most rays, as a trunk or a
     /// dense bush does, and not the permeable vegetation around it. `1` = no limit.
     pub ntr_growth_max_permeability: f64,
+    /// A collision's NTR label trains only on voxels whose NDT-TM permeability is at most this
+    /// (not in the paper; `1` = every NTR label, the paper's). The robot's box at a contact
+    /// covers the rigid object it bumped and whatever stood around it, often permeable
+    /// vegetation it would have pushed through; above the limit a voxel's stored NTR label is
+    /// left out of training (it trains as unlabelled) and seeds no object-level growth.
+    /// Stored labels are unchanged; see [`OGraph::training_label`](crate::OGraph::training_label).
+    pub collision_ntr_max_permeability: f64,
     /// Edge of a training cube, voxels.
     pub cube_voxels: u32,
     /// A cube is a training sample only with at least this many voxels.
@@ -132,6 +139,7 @@ impl Default for OGraphConfig {
             sample_filter: Some(VoxelFilter::WithReturns),
             ntr_growth_m: 0.5,
             ntr_growth_max_permeability: 0.5,
+            collision_ntr_max_permeability: 1.0,
             cube_voxels: 32,
             min_cube_voxels: 100,
             min_labelled_voxels: 1,
@@ -279,6 +287,12 @@ impl OGraphConfig {
             (0.0..=1.0).contains(&self.ntr_growth_max_permeability),
             "ntr_growth_max_permeability",
             self.ntr_growth_max_permeability,
+            "must be in [0, 1]",
+        )?;
+        check(
+            (0.0..=1.0).contains(&self.collision_ntr_max_permeability),
+            "collision_ntr_max_permeability",
+            self.collision_ntr_max_permeability,
             "must be in [0, 1]",
         )?;
         check(

@@ -344,9 +344,29 @@ impl OGraph {
         Ok(())
     }
 
+    /// Changes which collision NTR labels train
+    /// ([`OGraphConfig::collision_ntr_max_permeability`]), e.g. for a graph loaded from a file
+    /// written with another setting. Stored labels are unchanged; growth is recomputed from the
+    /// seeds the new limit keeps.
+    ///
+    /// # Errors
+    /// [`OGraphError::InvalidConfig`] for a value outside `[0, 1]`; nothing changes.
+    pub fn set_collision_ntr_max_permeability(&mut self, max_permeability: f64) -> Result<()> {
+        let config = OGraphConfig {
+            collision_ntr_max_permeability: max_permeability,
+            ..self.config.clone()
+        };
+        config.validate()?;
+        self.reload_all()?;
+        self.config = config;
+        self.grown = self.grow_ntr();
+        Ok(())
+    }
+
     /// The label a voxel trains with: its stored label, or NTR where object-level growth
-    /// ([`OGraphConfig::ntr_growth_m`]) reaches an unlabelled voxel; `Unlabelled` for a key the
-    /// graph does not store.
+    /// ([`OGraphConfig::ntr_growth_m`]) reaches an unlabelled voxel, or unlabelled for an NTR
+    /// voxel more permeable than [`OGraphConfig::collision_ntr_max_permeability`];
+    /// `Unlabelled` for a key the graph does not store.
     ///
     /// # Errors
     /// [`OGraphError::Io`] if an evicted voxel cannot be read back.
@@ -365,11 +385,17 @@ impl OGraph {
     /// [`training_label`](Self::training_label) of a stored voxel already at hand (`v` is the
     /// voxel of `key`, e.g. from [`for_each_voxel_unsorted`](Self::for_each_voxel_unsorted)): no lookup.
     pub fn training_label_of(&self, key: &VoxelKey, v: &GraphVoxel) -> Label {
-        if v.label == Label::Unlabelled && self.grown.contains(key) {
-            Label::NonTraversable
-        } else {
-            v.label
+        match v.label {
+            Label::Unlabelled if self.grown.contains(key) => Label::NonTraversable,
+            Label::NonTraversable if !self.keeps_ntr(v) => Label::Unlabelled,
+            label => label,
         }
+    }
+
+    /// Whether a stored NTR label passes the collision permeability gate.
+    fn keeps_ntr(&self, v: &GraphVoxel) -> bool {
+        let limit = self.config.collision_ntr_max_permeability;
+        limit >= 1.0 || f64::from(v.voxel.feature(FeatureName::Permeability)) <= limit
     }
 
     /// Object-level NTR growth over the stored voxels: from every NTR voxel with returns (in
@@ -380,7 +406,7 @@ impl OGraph {
         let mut grown = FxHashSet::default();
         let mut seeds: Vec<VoxelKey> = self
             .iter_resident()
-            .filter(|(_, v)| Self::is_growth_seed(v))
+            .filter(|(_, v)| self.is_growth_seed(v))
             .map(|(k, _)| k)
             .collect();
         seeds.sort_unstable();
@@ -388,9 +414,11 @@ impl OGraph {
         grown
     }
 
-    /// Whether growth starts from `v`: an NTR voxel with returns.
-    fn is_growth_seed(v: &GraphVoxel) -> bool {
-        v.label == Label::NonTraversable && VoxelFilter::WithReturns.keeps(&v.voxel)
+    /// Whether growth starts from `v`: an NTR voxel with returns whose label trains.
+    fn is_growth_seed(&self, v: &GraphVoxel) -> bool {
+        v.label == Label::NonTraversable
+            && VoxelFilter::WithReturns.keeps(&v.voxel)
+            && self.keeps_ntr(v)
     }
 
     /// NTR growth's reach in whole voxels (0: off).
@@ -468,7 +496,7 @@ impl OGraph {
             if let Some(col) = self.columns.get(c) {
                 seeds.extend(
                     col.iter()
-                        .filter(|(_, v)| Self::is_growth_seed(v))
+                        .filter(|(_, v)| self.is_growth_seed(v))
                         .map(|(z, _)| VoxelKey::new(c[0], c[1], *z)),
                 );
             }

@@ -14,7 +14,7 @@ use crate::graph::{Column, Node, NodeId, OGraph};
 /// File magic of saved graphs.
 const MAGIC: &[u8; 8] = b"OGRAPH\0\x01";
 /// Format version of saved graphs; bumped on any change of the stored layout.
-pub const FORMAT_VERSION: u32 = 3;
+pub const FORMAT_VERSION: u32 = 4;
 /// Header: magic, version (u32), payload length (u64), CRC-32 of the payload (u32).
 const HEADER_LEN: usize = 8 + 4 + 8 + 4;
 

@@ -28,6 +28,11 @@ fn graph(voxels: &[(VoxelKey, Voxel, Label)], growth: f64, max_perm: f64) -> OGr
         ntr_growth_max_permeability: max_perm,
         ..OGraphConfig::default()
     };
+    graph_with(voxels, config)
+}
+
+/// A graph of one node at the origin holding `voxels`, with `config`.
+fn graph_with(voxels: &[(VoxelKey, Voxel, Label)], config: OGraphConfig) -> OGraph {
     let mut g = OGraph::new(config).unwrap();
     let mut batch: Vec<(VoxelKey, BatchVoxel)> = voxels
         .iter()
@@ -251,6 +256,60 @@ fn growth_covers_a_bumped_trunk_but_not_the_ground_or_permeable_vegetation() {
         .position(|c| *c == [far.x - s.origin.x, far.y - s.origin.y, far.z - s.origin.z])
         .unwrap();
     assert!(s.label_mask[row] && s.labels[row] == 0.0);
+}
+
+/// The robot's box at a contact with a trunk also covered a permeable bush beside it: the
+/// gate keeps the trunk's NTR labels and drops the bush's, which then seed no growth.
+#[test]
+fn the_collision_gate_keeps_ntr_labels_on_the_rigid_object_only() {
+    let mut voxels = Vec::new();
+    // The trunk's bumped face (permeability 1/11) and a bush in the box (2 hits, 8 misses:
+    // 0.8), both NTR; an unlabelled dense twig (0.1) touching only the bush.
+    for z in 0..3 {
+        let trunk = VoxelKey::new(5, 0, z);
+        voxels.push((trunk, voxel(trunk, 10, 1), Label::NonTraversable));
+        let bush = VoxelKey::new(5, 3, z);
+        voxels.push((bush, voxel(bush, 2, 8), Label::NonTraversable));
+    }
+    let twig = VoxelKey::new(5, 4, 1);
+    voxels.push((twig, voxel(twig, 9, 1), Label::Unlabelled));
+    let gated = |limit: f64| {
+        graph_with(
+            &voxels,
+            OGraphConfig {
+                ntr_growth_m: 0.3,
+                ntr_growth_max_permeability: 1.0,
+                collision_ntr_max_permeability: limit,
+                ..OGraphConfig::default()
+            },
+        )
+    };
+    let label = |g: &OGraph, k: VoxelKey| g.training_label(&k).unwrap();
+    // Off (1, the paper): every NTR label trains, and the bush grows into the twig.
+    let off = gated(1.0);
+    assert_eq!(label(&off, VoxelKey::new(5, 3, 1)), Label::NonTraversable);
+    assert_eq!(label(&off, twig), Label::NonTraversable);
+    // At 0.5: the trunk keeps NTR, the bush trains unlabelled and grows nothing.
+    let g = gated(0.5);
+    for z in 0..3 {
+        assert_eq!(label(&g, VoxelKey::new(5, 0, z)), Label::NonTraversable);
+        assert_eq!(label(&g, VoxelKey::new(5, 3, z)), Label::Unlabelled);
+    }
+    assert_eq!(label(&g, twig), Label::Unlabelled);
+    assert_eq!(g.grown_ntr(), 0);
+    // A limit just above the bush's permeability (0.8, an f32 feature) keeps its label.
+    assert_eq!(
+        label(&gated(0.81), VoxelKey::new(5, 3, 1)),
+        Label::NonTraversable
+    );
+    // The setter gives what the configuration gives, and refuses a bad value unchanged.
+    let mut set = gated(1.0);
+    set.set_collision_ntr_max_permeability(0.5).unwrap();
+    assert_eq!(label(&set, VoxelKey::new(5, 3, 1)), Label::Unlabelled);
+    assert_eq!((set.grown_ntr(), label(&set, twig)), (0, Label::Unlabelled));
+    assert!(set.set_collision_ntr_max_permeability(f64::NAN).is_err());
+    assert!(set.set_collision_ntr_max_permeability(1.5).is_err());
+    assert_eq!(set.config().collision_ntr_max_permeability, 0.5);
 }
 
 #[cfg(feature = "persistence")]

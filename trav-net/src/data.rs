@@ -36,6 +36,15 @@ impl Sample {
         self.coords.is_empty()
     }
 
+    /// Bytes its buffers hold on the heap (their capacity, not only their length).
+    pub fn heap_bytes(&self) -> usize {
+        use std::mem::size_of;
+        self.coords.capacity() * size_of::<[i32; 3]>()
+            + self.features.capacity() * size_of::<f32>()
+            + self.labels.capacity() * size_of::<f32>()
+            + self.mask.capacity() * size_of::<bool>()
+    }
+
     /// Number of labelled voxels.
     pub fn labelled(&self) -> usize {
         self.mask.iter().filter(|&&m| m).count()

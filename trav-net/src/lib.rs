@@ -11,6 +11,7 @@ mod layers;
 mod metrics;
 mod model;
 mod online;
+mod replay;
 mod sparse;
 mod train;
 mod unet;

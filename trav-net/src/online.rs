@@ -1,6 +1,6 @@
 //! The online learner: training cycles in a background thread, hot-swapped weights.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeSet;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::sync::{Arc, Mutex, RwLock};
 use std::thread::JoinHandle;
@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::{Sample, StandardScaler};
 use crate::error::{Result, TravNetError};
 use crate::model::{Ensemble, EnsemblePrediction, TravModel};
+use crate::replay::Replay;
 use crate::train::{TrainConfig, TrainableWeights, Trainer};
 use crate::unet::TravNetConfig;
 
@@ -163,6 +164,19 @@ pub struct OnlineConfig {
     /// replace it. `0`: never worse.
     #[serde(default)]
     pub selection_margin: f64,
+    /// Samples kept for replay (not in the paper, which keeps every one; `0`: every one). A
+    /// full set keeps a uniform random sample of every cube it was sent (reservoir sampling:
+    /// the n-th new cube is kept with probability `replay_capacity / n`, in place of a stored
+    /// cube drawn at random), so the learner's memory stays bounded on a mission of any length
+    /// while old ground stays in the replay; every new or changed cube is trained on in the
+    /// next cycle, kept or not. Default 256 cubes: the pipeline's cubes hold about 0.3 MB
+    /// each, so about 80 MB; an 8-minute run sends about 150, a 20-minute one about 310.
+    #[serde(default = "default_replay_capacity")]
+    pub replay_capacity: usize,
+}
+
+fn default_replay_capacity() -> usize {
+    256
 }
 
 impl Default for OnlineConfig {
@@ -185,12 +199,13 @@ impl Default for OnlineConfig {
             base_trainable: TrainableWeights::All,
             selection: ModelSelection::Latest,
             selection_margin: 0.0,
+            replay_capacity: default_replay_capacity(),
         }
     }
 }
 
 impl OnlineConfig {
-    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in four fields:
+    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in five fields:
     /// - `cycle_period_s: 40.0`, the whole cycle period δt as the training budget (default 35
     ///   s: the step in flight may overrun the deadline by one step, so the cycle stays inside
     ///   δt = 40 s on 2 busy cores);
@@ -200,7 +215,8 @@ impl OnlineConfig {
     /// - `lr_warmup_steps: 0`: a random model fine-tunes at `fine_tune_lr` from its second
     ///   cycle on (default 100 steps at `lr` first: at `lr` throughout the held-out MCC of the
     ///   pipeline's default run peaked near 0.6 and fell; without the warm-up a random start
-    ///   learns too slowly at `fine_tune_lr`).
+    ///   learns too slowly at `fine_tune_lr`);
+    /// - `replay_capacity: 0`: every cube kept (default 256: a bounded uniform sample).
     ///
     /// # Examples
     /// ```
@@ -213,6 +229,7 @@ impl OnlineConfig {
             cycle_period_s: 40.0,
             train: TrainConfig::default(),
             lr_warmup_steps: 0,
+            replay_capacity: 0,
             ..Self::default()
         }
     }
@@ -312,6 +329,12 @@ pub struct CycleReport {
     /// yet). With [`ModelSelection::Latest`] it is this cycle unless the cycle failed.
     #[serde(default)]
     pub published_cycle: Option<usize>,
+    /// Samples kept for replay after the cycle ([`OnlineConfig::replay_capacity`]).
+    #[serde(default)]
+    pub replay_kept: usize,
+    /// Heap bytes of the samples the cycle trained on (kept and this cycle's arrivals).
+    #[serde(default)]
+    pub replay_bytes: usize,
 }
 
 /// A held-back model checked against the published one on samples neither has trained on
@@ -554,7 +577,7 @@ struct Worker {
 
 impl Worker {
     fn run(self, rx: Receiver<Msg>) {
-        let mut store: BTreeMap<u64, Sample> = BTreeMap::new();
+        let mut store = Replay::new(self.config.replay_capacity, self.config.train.seed);
         let mut fresh: BTreeSet<u64> = BTreeSet::new();
         // Ids first submitted since the last cycle: what a held-back model is checked on.
         let mut unseen: BTreeSet<u64> = BTreeSet::new();
@@ -578,13 +601,12 @@ impl Worker {
                     Msg::Submit(samples) => {
                         merged += 1;
                         for s in samples {
-                            let is_new = !store.contains_key(&s.id);
-                            if is_new {
+                            let inserted = store.insert(s.id, s.sample, s.changed);
+                            if inserted.first_time {
                                 unseen.insert(s.id);
                             }
-                            if is_new || s.changed {
+                            if inserted.fresh {
                                 fresh.insert(s.id);
-                                store.insert(s.id, s.sample);
                             }
                         }
                     }
@@ -607,9 +629,12 @@ impl Worker {
                 }
                 Err(_) => {}
             }
+            report.replay_bytes = store.bytes();
             if report.error.is_none() {
                 fresh.clear();
+                store.end_cycle();
             }
+            report.replay_kept = store.kept();
             merged = 0;
             cycle += 1;
             if let Ok(mut g) = self.reports.lock() {
@@ -673,12 +698,12 @@ impl Worker {
         &self,
         pending: &mut Option<(usize, Ensemble)>,
         published_cycle: &mut Option<usize>,
-        store: &BTreeMap<u64, Sample>,
+        store: &Replay,
         unseen: &BTreeSet<u64>,
     ) -> Result<Option<SelectionCheck>> {
         let samples: Vec<&Sample> = unseen
             .iter()
-            .filter_map(|id| store.get(id))
+            .filter_map(|&id| store.get(id))
             .filter(|s| s.labelled() > 0)
             .collect();
         if samples.is_empty() {
@@ -713,15 +738,16 @@ impl Worker {
     fn cycle(
         &self,
         cycle: usize,
-        store: &BTreeMap<u64, Sample>,
+        store: &Replay,
         fresh: &BTreeSet<u64>,
         trainers: &mut Vec<Trainer>,
         merged: usize,
         pending: &mut Option<(usize, Ensemble)>,
     ) -> CycleReport {
         let start = Instant::now();
-        let samples: Vec<&Sample> = store.values().collect();
-        let priority: Vec<bool> = store.keys().map(|id| fresh.contains(id)).collect();
+        let held = store.samples();
+        let samples: Vec<&Sample> = held.iter().map(|&(_, s)| s).collect();
+        let priority: Vec<bool> = held.iter().map(|(id, _)| fresh.contains(id)).collect();
         let mut report = CycleReport {
             cycle,
             samples: samples.len(),
@@ -736,6 +762,8 @@ impl Worker {
             error: None,
             check: None,
             published_cycle: None,
+            replay_kept: 0,
+            replay_bytes: 0,
         };
         let result = (|| -> Result<Ensemble> {
             let k = self.config.ensemble_size;

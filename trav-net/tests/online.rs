@@ -34,6 +34,7 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
         base_trainable: TrainableWeights::All,
         selection: ModelSelection::Latest,
         selection_margin: 0.0,
+        replay_capacity: 0,
     }
 }
 
@@ -102,6 +103,35 @@ fn learner_runs_cycles_merges_and_publishes_an_ensemble() {
         learner.submit(bad),
         Err(TravNetError::NonFinite { .. })
     ));
+    learner.shutdown().unwrap();
+}
+
+/// A bounded replay set: every cycle trains on what it keeps plus the new arrivals, keeps at
+/// most its capacity, and reports the bytes of what it trained on.
+#[test]
+fn a_full_replay_set_stays_at_its_capacity_and_trains_on_every_arrival() {
+    let device = default_cpu_device();
+    let cfg = OnlineConfig {
+        replay_capacity: 8,
+        ..config("bm0-ca1", 1)
+    };
+    let learner = OnlineLearner::spawn(cfg, names(), None, &device).unwrap();
+    let bytes_of = |n: usize| n * synthetic_sample(0, 6).heap_bytes();
+    let mut kept = 0;
+    for c in 0..4u64 {
+        learner.submit(submission(6 * c..6 * c + 6, false)).unwrap();
+        assert!(learner.wait_for_cycles(c as usize + 1, Duration::from_secs(60)));
+        let r = learner.poll();
+        let last = r.last().unwrap();
+        assert!(last.error.is_none(), "{:?}", last.error);
+        // Trained on: the kept samples and the six arrivals (some may have displaced kept
+        // ones, which stay for this cycle).
+        assert_eq!(last.new_or_changed, 6);
+        assert_eq!(last.samples, kept + 6, "cycle {c}");
+        assert_eq!(last.replay_bytes, bytes_of(last.samples));
+        kept = last.replay_kept;
+        assert_eq!(kept, (6 * (c as usize + 1)).min(8));
+    }
     learner.shutdown().unwrap();
 }
 

@@ -26,6 +26,10 @@ pub struct CycleRow {
     pub nodes: usize,
     /// Samples (cubes) trained on.
     pub train_samples: usize,
+    /// Samples kept for replay after the cycle (`online.replay_capacity`).
+    pub replay_kept: usize,
+    /// Bytes of the samples the cycle trained on (the learner's replay memory).
+    pub replay_bytes: usize,
     /// Wall time of the training cycle, seconds.
     pub train_s: f64,
     /// MCC on the held-out set after the cycle.
@@ -77,6 +81,8 @@ impl CycleRow {
             t_s,
             nodes,
             train_samples: r.samples,
+            replay_kept: r.replay_kept,
+            replay_bytes: r.replay_bytes,
             train_s: r.seconds,
             mcc: scores.map_or(f64::NAN, |s| s.mcc),
             f1: scores.map_or(f64::NAN, |s| s.f1),

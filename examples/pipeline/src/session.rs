@@ -553,6 +553,9 @@ impl OnlineSession {
             )
             .context("graph.ntr_growth_m")?;
         graph
+            .set_collision_ntr_max_permeability(self.config.graph.collision_ntr_max_permeability)
+            .context("graph.collision_ntr_max_permeability")?;
+        graph
             .set_memory_budget(self.config.graph_memory_budget.clone())
             .context("graph memory budget")?;
         self.front.graph = graph;

@@ -3,11 +3,9 @@
 //! simulated bag against the recording of the same simulation, and the command line.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-mod common;
-
 use std::path::{Path, PathBuf};
 
-use common::{assert_fails_with, bin, run_ok, write_tiny};
+use crate::common::{assert_fails_with, bin, run_ok, write_tiny};
 use forest_sim::{ScenePreset, SimConfig};
 use trav_pipeline::recording::{Recording, write_simulation};
 use trav_pipeline::ros::{Bag, BagConfig, BagSource, write_simulation_bag};
@@ -613,8 +611,8 @@ fn run_bag_follows_the_recording_path() {
         out_bag.to_str().unwrap(),
     ]);
     let (va, vb) = (
-        common::read_json(&a.join("report.json")),
-        common::read_json(&b.join("report.json")),
+        crate::common::read_json(&a.join("report.json")),
+        crate::common::read_json(&b.join("report.json")),
     );
     let path = |v: &serde_json::Value| -> Vec<(u64, u64, u64)> {
         v["graph_cycles"]

@@ -1,9 +1,7 @@
 //! The command line (docs/reference/cli.md), end to end on hand-written recordings.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-mod common;
-
-use common::{TINY, assert_fails_with, bin, read_json, run_ok, write_recording, write_tiny};
+use crate::common::{TINY, assert_fails_with, bin, read_json, run_ok, write_recording, write_tiny};
 
 #[test]
 fn map_writes_the_voxel_csv() {

@@ -6,10 +6,8 @@
 //! `chmod 555` (a user without `CAP_DAC_OVERRIDE`) and, as root, a tmpfs remounted read-only.
 //!
 //! `CRASH_KILLS` (default 8) sets the number of kills; a deeper run: `CRASH_KILLS=40 cargo
-//! test -p trav-pipeline --test crash`.
+//! test -p trav-pipeline --test lib crash::`.
 #![allow(clippy::unwrap_used, missing_docs)]
-
-mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -183,7 +181,7 @@ fn check_npy(b: &[u8]) -> Result<(), String> {
 
 /// Runs `run` to its end; returns its stderr.
 fn run_to_end(config: &Path, out: &Path, resume: bool) -> String {
-    let o = common::bin()
+    let o = crate::common::bin()
         .args(run_args(config, out, resume))
         .output()
         .unwrap();
@@ -211,7 +209,7 @@ fn run_and_kill(
     in_write: bool,
 ) -> Result<(), Duration> {
     let start = Instant::now();
-    let mut child = common::bin()
+    let mut child = crate::common::bin()
         .args(run_args(config, out, resume))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
@@ -275,7 +273,7 @@ fn a_run_killed_at_any_moment_leaves_complete_files_and_resumes_to_the_end() {
         }
         if !out.join("graph.og").exists() {
             // Killed before the first graph cycle: nothing to resume; --resume says so.
-            let o = common::bin()
+            let o = crate::common::bin()
                 .args(run_args(&config, &out, true))
                 .output()
                 .unwrap();
@@ -419,7 +417,7 @@ fn a_read_only_output_directory_is_a_clear_error_and_keeps_the_files() {
         eprintln!("skipped: this user writes into read-only directories (root)");
         return;
     }
-    let o = common::bin()
+    let o = crate::common::bin()
         .args(run_args(&config, &out, false))
         .output()
         .unwrap();
@@ -483,7 +481,7 @@ fn a_small_tmpfs_that_fills_up_or_turns_read_only_keeps_the_last_good_files() {
         return;
     };
     let out = small.0.join("out");
-    let o = common::bin()
+    let o = crate::common::bin()
         .args(run_args(&config, &out, false))
         .output()
         .unwrap();
@@ -522,7 +520,7 @@ fn a_small_tmpfs_that_fills_up_or_turns_read_only_keeps_the_last_good_files() {
     run_to_end(&config, &out, false);
     let before = snapshot(&out);
     disk.remount_read_only();
-    let o = common::bin()
+    let o = crate::common::bin()
         .args(run_args(&config, &out, false))
         .output()
         .unwrap();

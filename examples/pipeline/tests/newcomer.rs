@@ -2,11 +2,9 @@
 //! misled, with the error text, the exit code or the changed behaviour it now has.
 #![allow(clippy::unwrap_used, missing_docs)]
 
-mod common;
-
 use std::path::Path;
 
-use common::{assert_fails_with, bin, read_json, run_ok, write_recording, write_tiny};
+use crate::common::{assert_fails_with, bin, read_json, run_ok, write_recording, write_tiny};
 
 fn stderr_of(args: &[&str]) -> (Option<i32>, String) {
     let o = bin().args(args).output().unwrap();

@@ -8,8 +8,6 @@
 //! also announces participants by unicast to 127.0.0.1 (docs/reference/node.md).
 #![allow(clippy::unwrap_used)]
 
-mod common;
-
 use std::path::Path;
 use std::process::Command;
 use std::sync::Arc;
@@ -386,7 +384,7 @@ fn sigterm_saves_the_graph_and_the_model_and_exits_0() {
     let cfg = dir.path().join("node.toml");
     std::fs::write(&cfg, "[node]\npublish_rate_hz = 10.0\n").unwrap();
     let domain_id = domain(1);
-    let mut child = common::bin()
+    let mut child = crate::common::bin()
         .args(["node", "--quiet", "--domain-id"])
         .arg(domain_id.to_string())
         .arg("--out")
@@ -447,24 +445,24 @@ fn bad_node_settings_are_one_line_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
     let out = out.to_str().unwrap();
-    common::assert_fails_with(
+    crate::common::assert_fails_with(
         &["node", "--domain-id", "300", "--out", out],
         "node.domain_id = 300",
     );
     let cfg = dir.path().join("bad.toml");
     std::fs::write(&cfg, "[node]\npublish_rate_hz = -1.0\n").unwrap();
     let cfg = cfg.to_str().unwrap();
-    common::assert_fails_with(
+    crate::common::assert_fails_with(
         &["node", "--config", cfg, "--out", out],
         "node.publish_rate_hz",
     );
     let typo = dir.path().join("typo.toml");
     std::fs::write(&typo, "[node.qos.points]\nreliability = \"sometimes\"\n").unwrap();
-    common::assert_fails_with(
+    crate::common::assert_fails_with(
         &["node", "--config", typo.to_str().unwrap(), "--out", out],
         "reliability",
     );
-    common::assert_fails_with(
+    crate::common::assert_fails_with(
         &["node", "--base-model", "/nonexistent/model", "--out", out],
         "--base-model",
     );

@@ -433,6 +433,12 @@ const GRAPH: Docs = &[
         "Object-level growth enters only voxels of at most this NDT-TM permeability (misses / \
          (hits + misses)), fraction in [0, 1]; 1 = no limit.",
     ),
+    (
+        "collision_ntr_max_permeability",
+        "A collision's NTR label trains only on voxels of at most this NDT-TM permeability; \
+         more permeable voxels in the robot's box at a contact train as unlabelled and seed no \
+         growth, fraction in [0, 1]; 1 = every NTR label (the paper).",
+    ),
     ("cube_voxels", "Edge of a training cube, voxels (even)."),
     (
         "min_cube_voxels",
@@ -491,7 +497,9 @@ const ONLINE: Docs = &[
     ),
     (
         "base_anchor",
-        "L2-SP strength of a base model's (bm1-*) fine-tuning: every step adds base_anchor / 2          times the summed squared distance of the trainable weights from the base model's to          the loss, per squared weight unit (0 = plain fine-tuning).",
+        "L2-SP strength of a base model's (bm1-*) fine-tuning: every step adds base_anchor / 2 \
+         times the summed squared distance of the trainable weights from the base model's to \
+         the loss, per squared weight unit (0 = plain fine-tuning).",
     ),
     (
         "base_trainable",
@@ -510,6 +518,12 @@ const ONLINE: Docs = &[
         "selection_margin",
         "With `selection = \"prequential\"`: how much higher a held-back model's log-loss may be \
          than the published model's and still replace it, nats per voxel (0 = never worse).",
+    ),
+    (
+        "replay_capacity",
+        "Training cubes kept for replay, count (0 = every one): a full set keeps a uniform \
+         random sample of every cube sent (reservoir sampling), so memory stays bounded on a \
+         mission of any length; every new or changed cube is trained on once, kept or not.",
     ),
 ];
 

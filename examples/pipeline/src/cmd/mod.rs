@@ -21,8 +21,12 @@ use std::path::Path;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
-use trav_net::ComputeDevice;
 use trav_net::burn::tensor::Device;
+use trav_net::{ComputeDevice, CycleMode, Ensemble, InitSource, Strategy, TravModel};
+use trav_pipeline::data::feature_names;
+use voxmap::FeatureSet;
+
+use crate::config::RunConfig;
 
 /// Checks that the input `path` of `flag` is an existing directory (a `what`), with an error
 /// that says which of the two it is not.
@@ -96,4 +100,77 @@ pub fn open_device(arg: DeviceArg) -> Result<(Device, String)> {
     let device = kind.device().with_context(|| format!("--device {kind}"))?;
     let description = kind.describe(&device);
     Ok((device, description))
+}
+
+/// What `run` and `node` start their online learner from.
+pub struct LearnerStart {
+    /// The configuration's `features`.
+    pub set: FeatureSet,
+    /// Their names, in column order.
+    pub names: Vec<String>,
+    /// The base model (strategies bm1-*): the first member of `--base-model`'s ensemble (the
+    /// learner starts its K members from one base model).
+    pub base: Option<TravModel>,
+}
+
+/// Settles the learner's start in `config`: the strategy (`strategy`, else bm1-ca1 with a base
+/// model and bm0-ca1 without) and the network's input width (`features`), and loads the base
+/// model from `base_model` for those features.
+///
+/// # Errors
+/// A bm1 strategy without a base model, bad `features`, or a base model that cannot be
+/// loaded for them (the error names `--base-model` and the configuration's features).
+pub fn learner_start(
+    config: &mut RunConfig,
+    strategy: Option<Strategy>,
+    base_model: Option<&Path>,
+    device: &Device,
+) -> Result<LearnerStart> {
+    let strategy = strategy.unwrap_or(if base_model.is_some() {
+        Strategy::default()
+    } else {
+        Strategy {
+            init: InitSource::Random,
+            mode: CycleMode::Continue,
+        }
+    });
+    if strategy.init == InitSource::Base && base_model.is_none() {
+        bail!("--strategy {strategy}: needs --base-model DIR");
+    }
+    config.online.strategy = strategy;
+    let set = FeatureSet::parse(&config.features)
+        .with_context(|| format!("features `{}`", config.features))?;
+    let names = feature_names(&set);
+    config.online.net = config.online_net().with_in_features(set.len());
+    let base = match (base_model, strategy.init) {
+        (Some(dir), InitSource::Base) => Ensemble::load_for_features(dir, device, &names)
+            .with_context(|| {
+                format!(
+                    "--base-model {} (the features named by `features` in --config, now `{}`, \
+                     must be the model's feature set)",
+                    dir.display(),
+                    config.features
+                )
+            })?
+            .members
+            .into_iter()
+            .next(),
+        _ => None,
+    };
+    Ok(LearnerStart { set, names, base })
+}
+
+/// Creates the output directory `out` (of `--out`) and returns the progress printer: a line
+/// to stderr, nothing with `--quiet`.
+///
+/// # Errors
+/// The directory cannot be created.
+pub fn open_output(out: &Path, quiet: bool) -> Result<impl Fn(&str) + Clone + Send + 'static> {
+    std::fs::create_dir_all(out)
+        .with_context(|| format!("{}: cannot create the output directory", out.display()))?;
+    Ok(move |m: &str| {
+        if !quiet {
+            eprintln!("{m}");
+        }
+    })
 }

@@ -13,13 +13,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
-use anyhow::{Context, Result, anyhow, bail};
+use anyhow::{Context, Result, anyhow};
 use clap::Args;
-use trav_net::{CycleMode, Ensemble, InitSource, Strategy, TravModel, default_cpu_device};
+use trav_net::{Ensemble, Strategy, TravModel, default_cpu_device};
 use trav_pipeline::OnlineSession;
-use trav_pipeline::data::feature_names;
 use trav_pipeline::ros::dds::Node;
-use voxmap::FeatureSet;
 
 use crate::config::RunConfig;
 
@@ -80,39 +78,11 @@ pub fn run(a: &NodeArgs) -> Result<()> {
     if let Some(dir) = &a.base_model {
         super::check_input_dir(dir, "--base-model", "model directory")?;
     }
-    let strategy = a.strategy.unwrap_or(if a.base_model.is_some() {
-        Strategy::default()
-    } else {
-        Strategy {
-            init: InitSource::Random,
-            mode: CycleMode::Continue,
-        }
-    });
-    if strategy.init == InitSource::Base && a.base_model.is_none() {
-        bail!("--strategy {strategy}: needs --base-model DIR");
-    }
-    config.online.strategy = strategy;
-    let set = FeatureSet::parse(&config.features)
-        .with_context(|| format!("features `{}`", config.features))?;
-    let names = feature_names(&set);
-    config.online.net = config.online_net().with_in_features(set.len());
     let device = default_cpu_device();
-    let base = match (&a.base_model, strategy.init) {
-        (Some(dir), InitSource::Base) => Ensemble::load_for_features(dir, &device, &names)
-            .with_context(|| format!("--base-model {}", dir.display()))?
-            .members
-            .into_iter()
-            .next(),
-        _ => None,
-    };
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
-    let quiet = a.quiet;
-    let say = move |m: &str| {
-        if !quiet {
-            eprintln!("{m}");
-        }
-    };
+    let super::LearnerStart { names, base, .. } =
+        super::learner_start(&mut config, a.strategy, a.base_model.as_deref(), &device)?;
+    let strategy = config.online.strategy;
+    let say = super::open_output(&a.out, a.quiet)?;
 
     let boxes = config.node.robot.unwrap_or_default();
     let mut session_config = config.session(boxes)?;

@@ -22,9 +22,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Point3;
 use ograph::VoxelFilter;
 use serde_json::json;
-use trav_net::{ConfusionMatrix, CycleMode, Ensemble, InitSource, Sample, Strategy, TravModel};
+use trav_net::{ConfusionMatrix, Ensemble, Sample, Strategy, TravModel};
 use trav_pipeline::data::{
-    LabelledVoxel, PREDICT_TILE_VOXELS, feature_names, networks_context, read_labelled_csv, score,
+    LabelledVoxel, PREDICT_TILE_VOXELS, networks_context, read_labelled_csv, score,
     tile_with_context,
 };
 use trav_pipeline::estimator::write_te_cloud;
@@ -447,50 +447,14 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         (None, true) if saved_model.is_dir() => Some(saved_model),
         _ => None,
     };
-    let strategy = a.strategy.unwrap_or(if base_model.is_some() {
-        Strategy::default()
-    } else {
-        Strategy {
-            init: InitSource::Random,
-            mode: CycleMode::Continue,
-        }
-    });
-    if strategy.init == InitSource::Base && base_model.is_none() {
-        bail!("--strategy {strategy}: needs --base-model DIR");
-    }
-    config.online.strategy = strategy;
-    let set = FeatureSet::parse(&config.features)
-        .with_context(|| format!("features `{}`", config.features))?;
-    let names = feature_names(&set);
-    config.online.net = config.online_net().with_in_features(set.len());
-    // The configuration as run: strategy and network shape settled.
-    let provenance = provenance_start.with_config(&config);
+    // The configuration as run: strategy and network shape settled (and provenance with it).
     let (device, device_name) = super::open_device(a.device)?;
-    let base = match (&base_model, strategy.init) {
-        // An ensemble's members all continue from its first (the learner starts its K members
-        // from one base model).
-        (Some(dir), InitSource::Base) => Ensemble::load_for_features(dir, &device, &names)
-            .with_context(|| {
-                format!(
-                    "--base-model {} (run reads the features named by `features` in --config, \
-                     now `{}`: set it to the model's feature set)",
-                    dir.display(),
-                    config.features
-                )
-            })?
-            .members
-            .into_iter()
-            .next(),
-        _ => None,
-    };
-    std::fs::create_dir_all(&a.out)
-        .with_context(|| format!("{}: cannot create the output directory", a.out.display()))?;
+    let super::LearnerStart { set, names, base } =
+        super::learner_start(&mut config, a.strategy, base_model.as_deref(), &device)?;
+    let strategy = config.online.strategy;
+    let provenance = provenance_start.with_config(&config);
     let quiet = a.quiet;
-    let say = move |m: &str| {
-        if !quiet {
-            eprintln!("{m}");
-        }
-    };
+    let say = super::open_output(&a.out, quiet)?;
 
     // The data source (opened first: a bad recording fails before any work).
     // Ground truth of the training data, when it has one: only to report how good the
