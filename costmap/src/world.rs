@@ -61,6 +61,8 @@ pub struct NavGrid {
     cost: Vec<f32>,
     inscribed: Vec<bool>,
     bumped: Vec<bool>,
+    /// The collision points and their radii, as [`NavGrid::add_bump`] was given them.
+    bumps: Vec<(Point2<f64>, f64)>,
     /// The highest finite cell cost (given to cells the robot must be able to leave).
     max_cost: f32,
 }
@@ -109,6 +111,7 @@ impl NavGrid {
             cost: vec![f32::NAN; n],
             inscribed: vec![false; n],
             bumped: vec![false; n],
+            bumps: Vec::new(),
             max_cost,
         })
     }
@@ -186,13 +189,25 @@ impl NavGrid {
                 }
             }
         }
+        self.bumps.push((*p, radius));
+    }
+
+    /// Whether `cell`, inside the escape radius, leads the robot at `robot` away from every
+    /// collision point whose disc holds it: no nearer to that point than the robot is.
+    fn leaves_bumps(&self, cell: &Point2<f64>, robot: &Point2<f64>) -> bool {
+        self.bumps.iter().all(|(b, r)| {
+            let d = (cell - b).norm();
+            d > *r || d >= (robot - b).norm() - 1e-9
+        })
     }
 
     /// The path (world frame, cell centres at the robot's z, the robot's cell left out) from
     /// `robot` to `goal`, or, when the goal cannot be reached, to the reachable cell nearest
     /// it; `None` when that is the robot's own cell or the robot is outside the grid. Unknown
-    /// cells cost `config.unknown_cost`; inscribed-lethal and collision cells within
-    /// `config.escape_radius_m` of the robot cost the highest finite cost, farther ones are
+    /// cells cost `config.unknown_cost`; inscribed-lethal cells within
+    /// `config.escape_radius_m` of the robot cost the highest finite cost, and so do collision
+    /// cells there that are no nearer to their collision point than the robot (the robot may
+    /// leave a collision disc, not drive back into what stopped it); the others are
     /// impassable. Reachability and the path use the same moves ([`reachable_cells`],
     /// [`plan_on_grid`] without corner cutting).
     ///
@@ -215,15 +230,16 @@ impl NavGrid {
         let Some(start) = self.cell_at(&robot_xy) else {
             return Ok(None);
         };
-        let near_robot = |i: usize| {
-            (self.cell_center(i % self.cols, i / self.cols) - robot_xy).norm()
-                <= config.escape_radius_m
+        let may_escape = |i: usize| {
+            let centre = self.cell_center(i % self.cols, i / self.cols);
+            (centre - robot_xy).norm() <= config.escape_radius_m
+                && (!self.bumped[i] || self.leaves_bumps(&centre, &robot_xy))
         };
         let grid: Vec<f32> = (0..self.cost.len())
             .map(|i| {
                 let c = self.cost[i];
                 let blocked = self.bumped[i] || (c.is_infinite() && self.inscribed[i]);
-                if blocked && near_robot(i) {
+                if blocked && may_escape(i) {
                     self.max_cost.max(if c.is_finite() { c } else { 0.0 })
                 } else if self.bumped[i] {
                     f32::INFINITY
@@ -341,5 +357,42 @@ mod tests {
             ..GridPlanConfig::default()
         };
         assert!(grid.plan(&robot, &goal, &nan).is_err());
+    }
+
+    /// A robot that backed off 0.45 m from a collision point is still inside its 1 m disc:
+    /// it may drive out of the disc, never back towards the point, even when the goal lies
+    /// straight past it and crossing the disc would cost no more than going around (the
+    /// highest cost is 1 here, the escape radius covers the whole disc).
+    #[test]
+    fn a_robot_inside_a_collision_disc_leaves_it_and_does_not_drive_back_in() {
+        let mut grid =
+            NavGrid::new(Point2::new(0.0, 0.0), Point2::new(6.0, 4.0), 0.1, 1.0).unwrap();
+        grid.cost.iter_mut().for_each(|c| *c = 1.0);
+        let bump = Point2::new(3.0, 2.0);
+        grid.add_bump(&bump, 1.0);
+        let robot = Point3::new(2.3, 2.05, 0.0);
+        let goal = Point2::new(5.55, 2.05);
+        let config = GridPlanConfig {
+            escape_radius_m: 2.5,
+            ..GridPlanConfig::default()
+        };
+        let path = grid.plan(&robot, &goal, &config).unwrap().unwrap();
+        assert!(
+            (path.last().unwrap().xy() - goal).norm() < 0.1,
+            "reaches the goal"
+        );
+        // Inside the disc, no step is nearer the point than the robot (without the rule the
+        // shortest path runs straight through it, 0.05 m from the point).
+        let d0 = (robot.xy() - bump).norm();
+        for p in &path {
+            let d = (p.xy() - bump).norm();
+            assert!(
+                d > 1.0 || d >= d0 - 1e-9,
+                "{p:?} at {d} from the point, robot at {d0}"
+            );
+        }
+        // Around the disc, not through it: longer than the straight line.
+        let length: f64 = path.windows(2).map(|w| (w[1] - w[0]).norm()).sum();
+        assert!(length > (goal - robot.xy()).norm() + 0.5, "{length}");
     }
 }

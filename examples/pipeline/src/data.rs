@@ -206,14 +206,37 @@ fn check_features(table: &voxmap::VoxelTable, set: &FeatureSet, path: &Path) -> 
 
 /// Scores an ensemble's mean p(TR) on the labelled voxels of `samples` at `threshold`.
 pub fn score(model: &Ensemble, samples: &[Sample], threshold: f32) -> Result<Scores> {
+    Ok(score_with_log_loss(model, samples, threshold)?.0)
+}
+
+/// [`score`] and the mean binary cross-entropy (log-loss, nats per labelled voxel, p(TR)
+/// clamped to `[1e-7, 1 − 1e-7]`; 0 without labelled voxels) of the same predictions: a
+/// threshold-free measure that moves continuously with the predictions.
+pub fn score_with_log_loss(
+    model: &Ensemble,
+    samples: &[Sample],
+    threshold: f32,
+) -> Result<(Scores, f64)> {
     let mut cm = ConfusionMatrix::default();
+    let (mut loss, mut n) = (0.0f64, 0u64);
     for s in samples {
         let p = model.predict(&s.coords, &s.features)?;
         cm = cm.merge(&ConfusionMatrix::from_predictions(
             &p.mean, &s.labels, &s.mask, threshold,
         )?);
+        for ((&p, &y), _) in p
+            .mean
+            .iter()
+            .zip(&s.labels)
+            .zip(&s.mask)
+            .filter(|(_, m)| **m)
+        {
+            let p = f64::from(p).clamp(1e-7, 1.0 - 1e-7);
+            loss -= if y >= 0.5 { p.ln() } else { (1.0 - p).ln() };
+            n += 1;
+        }
     }
-    Ok(cm.into())
+    Ok((cm.into(), if n > 0 { loss / n as f64 } else { 0.0 }))
 }
 
 /// Edge of the tiles a map is predicted in, voxels (25.6 m at 0.1 m): a local map or a test

@@ -184,6 +184,42 @@ fn simulate_map_train_eval_costmap_happy_path() {
     assert_eq!(v["n"].as_u64().unwrap() as usize, table.keys.len());
     let mcc = v["mcc"].as_f64().unwrap();
     assert!((-1.0..=1.0).contains(&mcc) && (0.0..=1.0).contains(&v["f1"].as_f64().unwrap()));
+    // The log-loss is the mean cross-entropy of `predict`'s p(TR) (every row) against the
+    // file's labels, computed here from the two files.
+    let every = dir.path().join("every.csv");
+    run_ok(&[
+        "predict",
+        "--model",
+        m,
+        "--data",
+        csv.to_str().unwrap(),
+        "--all-voxels",
+        "--out",
+        every.to_str().unwrap(),
+    ]);
+    let label_of: std::collections::HashMap<voxmap::VoxelKey, u8> = table
+        .keys
+        .iter()
+        .zip(table.labels.as_ref().unwrap())
+        .map(|(k, l)| (*k, l.label))
+        .collect();
+    let predicted = costmap::read_te_cloud_csv(&every).unwrap();
+    assert_eq!(predicted.len(), table.keys.len());
+    let cross_entropy: f64 = predicted
+        .iter()
+        .map(|p| {
+            let y = label_of[&voxmap::VoxelKey::from_point(&p.position, 0.1)];
+            let q = f64::from(p.prob).clamp(1e-7, 1.0 - 1e-7);
+            if y == 1 { -q.ln() } else { -(1.0 - q).ln() }
+        })
+        .sum::<f64>()
+        / predicted.len() as f64;
+    let log_loss = v["log_loss"].as_f64().unwrap();
+    // The TE cloud's p(TR) is written to 6 decimals.
+    assert!(
+        (log_loss - cross_entropy).abs() < 1e-4 * (1.0 + cross_entropy),
+        "eval's log-loss {log_loss}, from predict's output {cross_entropy}"
+    );
 
     // `predict`: the TE cloud of the map's voxels with returns (every row with --all-voxels),
     // p(TR) in [0, 1], which `costmap` reads.
@@ -758,8 +794,6 @@ fn an_interrupted_run_resumes_from_its_graph_and_checkpoint() {
     assert!(cycles[0]["nodes"].as_u64().unwrap() >= last["nodes"].as_u64().unwrap());
 }
 
-/// After training, `run` drives the robot to the same goals with the learned and with the
-/// geometric (rigid-world) costmap and reports each goal (`navigation` in report.json).
 /// `bench nav` with the geometric baseline only: one JSON line whose counts add up, the same
 /// line (less the wall time) from a second run with the same seeds and thread count, and a
 /// report file holding every goal.
@@ -818,6 +852,20 @@ fn bench_nav_is_deterministic_and_counts_goals_by_class() {
         .map(|c| c["goals"].as_u64().unwrap())
         .sum();
     assert_eq!(by_class, 2, "{a}");
+    // The collision tally counts every collision of the report, once by hit and once by
+    // belief.
+    let tally = &a["collisions"]["geometric"];
+    let per_goal = all["collisions_per_goal"].as_f64().unwrap();
+    for key in ["by_hit", "by_belief"] {
+        let n: u64 = tally[key]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert!((n as f64 - 2.0 * per_goal).abs() < 1e-9, "{key}: {a}");
+    }
+    assert!(all["rigid_collisions_per_goal"].as_f64().unwrap() <= per_goal);
     let rate = all["rate"].as_f64().unwrap();
     let ci = all["ci95"].as_array().unwrap();
     assert!(
@@ -849,6 +897,8 @@ fn bench_nav_is_deterministic_and_counts_goals_by_class() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("does not exist"));
 }
 
+/// After training, `run` drives the robot to the same goals with the learned and with the
+/// geometric (rigid-world) costmap and reports each goal (`navigation` in report.json).
 #[test]
 fn run_navigates_with_the_learned_and_the_geometric_costmap() {
     let _serial = online_lock();
@@ -898,6 +948,12 @@ fn run_navigates_with_the_learned_and_the_geometric_costmap() {
             assert_eq!(success, row["failure"].is_null(), "{row}");
             assert!(row["time_s"].as_f64().unwrap() <= 20.0 + 0.2, "{row}");
             assert!(row["distance_m"].as_f64().unwrap() >= 0.0);
+            // Every collision has its event; the rigid ones are among them.
+            let events = row["collision_events"].as_array().unwrap();
+            assert_eq!(events.len() as u64, row["collisions"].as_u64().unwrap());
+            let rigid = events.iter().filter(|e| e["rigid"] == true).count() as u64;
+            assert_eq!(rigid, row["rigid_collisions"].as_u64().unwrap(), "{row}");
+            assert!(row["blocked_s"].as_f64().unwrap() >= 0.0, "{row}");
         }
         let reached = rows.iter().filter(|r| r["success"] == true).count() as u64;
         assert_eq!(s["totals"]["reached"].as_u64().unwrap(), reached);

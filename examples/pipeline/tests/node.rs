@@ -81,8 +81,13 @@ impl Player {
         let (tf, _) = definitions::tf_message();
         let (flag, _) = definitions::bool();
         Self {
-            points: dds::writer(&p, "rt/points", cloud, &reliable(Durability::Volatile, 10))
-                .unwrap(),
+            points: dds::writer(
+                &p,
+                "rt/points",
+                cloud,
+                &reliable(Durability::Volatile, 1000),
+            )
+            .unwrap(),
             tf: dds::writer(&p, "rt/tf", tf, &c.qos.tf).unwrap(),
             tf_static: dds::writer(&p, "rt/tf_static", tf, &c.qos.tf_static).unwrap(),
             collision: dds::writer(&p, "rt/collision", flag, &c.qos.collision).unwrap(),
@@ -190,9 +195,16 @@ fn the_node_publishes_the_costmap_of_a_replayed_stream() {
         .clone()
         .with_in_features(session_config.features.len());
     let base = TravModel::untrained(net, names, &default_cpu_device()).unwrap();
+    // The default points QoS is ROS's sensor-data profile (best effort, the newest 10): a node
+    // that falls behind (the test binary's other tests load the machine) drops clouds by design.
+    // The test counts every cloud, so its node reads them reliably and keeps them all.
     let node_config = NodeConfig {
         domain_id,
         publish_rate_hz: 5.0,
+        qos: trav_pipeline::ros::node::NodeQos {
+            points: reliable(Durability::Volatile, 1000),
+            ..NodeConfig::default().qos
+        },
         ..NodeConfig::default()
     };
     session_config.reorder_window_s = node_config.reorder_window_s;
@@ -254,18 +266,23 @@ fn the_node_publishes_the_costmap_of_a_replayed_stream() {
     let played = Instant::now();
     let (last_position, cloud_times) = player.play(&bag, 2.0);
     let play_s = played.elapsed().as_secs_f64();
-    // Let the node take in the tail, then stop it.
+    // Let the node take in the tail (its status says how many clouds it has), then stop it.
     let mut early: Vec<Vec<u8>> = Vec::new();
-    wait_for(Duration::from_secs(3), || {
+    let mut statuses: Vec<serde_json::Value> = Vec::new();
+    let clouds = cloud_times.len() as u64;
+    wait_for(Duration::from_secs(60), || {
         early.extend(take_all(&mut costmaps));
+        statuses.extend(
+            take_all(&mut status)
+                .iter()
+                .map(|b| serde_json::from_str(&read_string(b).unwrap()).unwrap()),
+        );
         early.len() >= 3
+            && statuses
+                .last()
+                .is_some_and(|j| j["input"]["clouds"].as_u64() >= Some(clouds))
     });
-    std::thread::sleep(Duration::from_millis(500));
     early.extend(take_all(&mut costmaps));
-    let statuses: Vec<serde_json::Value> = take_all(&mut status)
-        .iter()
-        .map(|b| serde_json::from_str(&read_string(b).unwrap()).unwrap())
-        .collect();
     stop.store(true, Ordering::SeqCst);
     let finished = rx.recv_timeout(Duration::from_secs(60)).unwrap();
 

@@ -9,6 +9,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
+use rayon::prelude::*;
 use serde::Serialize;
 use trav_net::{Ensemble, default_cpu_device};
 
@@ -70,12 +71,27 @@ pub struct ClassScore {
     pub rate: f64,
     /// Wilson score interval of the rate at 95 % (z = 1.96).
     pub ci95: [f64; 2],
-    /// Collisions per goal.
+    /// Collisions per goal (every contact that stopped the robot: rigid objects, dense NTR
+    /// vegetation, slopes).
     pub collisions_per_goal: f64,
+    /// Collisions with rigid (opaque) objects per goal.
+    pub rigid_collisions_per_goal: f64,
+    /// Sim time with the robot's motion refused per goal, seconds.
+    pub blocked_s_per_goal: f64,
     /// Mean, over the reached goals whose leg the robot drove from its start (the scene's
     /// start or the previous goal, reached), of the distance driven over the ground truth's
     /// shortest traversable route of the leg (`null` when there is none).
     pub route_ratio: Option<f64>,
+}
+
+/// One cost source's collisions, counted two ways.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CollisionTally {
+    /// By what stopped the robot (`trunk`, `bush`, …, `slope`).
+    pub by_hit: std::collections::BTreeMap<String, usize>,
+    /// By what the navigation grid held at the contact (`traversable`: the cost source rated
+    /// it passable; `unknown`; `lethal`: known, driven into all the same; `bumped`).
+    pub by_belief: std::collections::BTreeMap<String, usize>,
 }
 
 /// The benchmark's summary line.
@@ -90,6 +106,9 @@ pub struct NavBenchSummary {
     pub goals: std::collections::BTreeMap<String, usize>,
     /// Per cost source (`learned`, `geometric`): per class and `all`.
     pub sources: std::collections::BTreeMap<String, std::collections::BTreeMap<String, ClassScore>>,
+    /// Per cost source: its collisions counted by what stopped the robot and by what the
+    /// navigation grid held there.
+    pub collisions: std::collections::BTreeMap<String, CollisionTally>,
     /// Wall time, seconds.
     pub wall_s: f64,
 }
@@ -126,6 +145,8 @@ struct Tally {
     goals: usize,
     reached: usize,
     collisions: usize,
+    rigid_collisions: usize,
+    blocked_s: f64,
     ratios: Vec<f64>,
 }
 
@@ -134,6 +155,7 @@ fn summarise(runs: &[SceneRun], skipped: Vec<String>, wall_s: f64) -> NavBenchSu
     use std::collections::BTreeMap;
     let mut goals: BTreeMap<String, usize> = BTreeMap::new();
     let mut acc: BTreeMap<(String, String), Tally> = BTreeMap::new();
+    let mut collisions: BTreeMap<String, CollisionTally> = BTreeMap::new();
     for run in runs {
         for leg in &run.report.legs {
             *goals.entry(leg.kind.name().into()).or_default() += 1;
@@ -143,6 +165,11 @@ fn summarise(runs: &[SceneRun], skipped: Vec<String>, wall_s: f64) -> NavBenchSu
             // The leg's route is the robot's only when it started where the leg starts: at the
             // scene's start or at the previous goal, reached.
             let mut on_leg = true;
+            let tally = collisions.entry(source.source.clone()).or_default();
+            for e in source.goals.iter().flat_map(|g| &g.collision_events) {
+                *tally.by_hit.entry(e.hit.clone()).or_default() += 1;
+                *tally.by_belief.entry(e.belief.name().into()).or_default() += 1;
+            }
             for (row, leg) in source.goals.iter().zip(&run.report.legs) {
                 for class in [leg.kind.name(), "all"] {
                     let e = acc
@@ -151,6 +178,8 @@ fn summarise(runs: &[SceneRun], skipped: Vec<String>, wall_s: f64) -> NavBenchSu
                     e.goals += 1;
                     e.reached += usize::from(row.success);
                     e.collisions += row.collisions;
+                    e.rigid_collisions += row.rigid_collisions;
+                    e.blocked_s += row.blocked_s;
                     if let (true, true, Some(t)) = (on_leg, row.success, leg.traversable_m) {
                         e.ratios.push(row.distance_m / t.max(1e-9));
                     }
@@ -161,7 +190,8 @@ fn summarise(runs: &[SceneRun], skipped: Vec<String>, wall_s: f64) -> NavBenchSu
     }
     let mut sources: BTreeMap<String, BTreeMap<String, ClassScore>> = BTreeMap::new();
     for ((source, class), t) in acc {
-        let (n, k, c, ratios) = (t.goals, t.reached, t.collisions, t.ratios);
+        let (n, k, ratios) = (t.goals, t.reached, t.ratios);
+        let per_goal = |v: f64| if n > 0 { v / n as f64 } else { 0.0 };
         sources.entry(source).or_default().insert(
             class,
             ClassScore {
@@ -169,7 +199,9 @@ fn summarise(runs: &[SceneRun], skipped: Vec<String>, wall_s: f64) -> NavBenchSu
                 reached: k,
                 rate: if n > 0 { k as f64 / n as f64 } else { 0.0 },
                 ci95: wilson(k, n, 1.96),
-                collisions_per_goal: if n > 0 { c as f64 / n as f64 } else { 0.0 },
+                collisions_per_goal: per_goal(t.collisions as f64),
+                rigid_collisions_per_goal: per_goal(t.rigid_collisions as f64),
+                blocked_s_per_goal: per_goal(t.blocked_s),
                 route_ratio: (!ratios.is_empty())
                     .then(|| ratios.iter().sum::<f64>() / ratios.len() as f64),
             },
@@ -180,6 +212,7 @@ fn summarise(runs: &[SceneRun], skipped: Vec<String>, wall_s: f64) -> NavBenchSu
         skipped,
         goals,
         sources,
+        collisions,
         wall_s,
     }
 }
@@ -238,19 +271,19 @@ pub fn cmd_bench_nav(a: &BenchNavArgs) -> Result<()> {
             eprintln!("{m}");
         }
     };
-    let mut runs = Vec::new();
+    // The scenes that hold the goals, in order.
+    let mut work = Vec::new();
     let mut skipped = Vec::new();
     for &scene in &a.scenes {
         for &seed in &a.seeds {
             let sim = config.training_sim(scene, seed, 1.0);
             let name = format!("{} seed {seed}", sim.scene.preset.name());
-            say(&format!("scene {name}"));
             let generated =
                 forest_sim::Scene::generate(&sim.scene).with_context(|| format!("scene {name}"))?;
             let b = &sim.robot.robot_box;
             let height = b.max.z - b.min.z;
             if let Err(e) = sample_goals(&generated, &nav, height, nav.seed.wrapping_add(seed)) {
-                say(&format!("  skipped: {e:#}"));
+                say(&format!("scene {name} skipped: {e:#}"));
                 skipped.push(format!("{name}: {e:#}"));
                 continue;
             }
@@ -260,22 +293,32 @@ pub fn cmd_bench_nav(a: &BenchNavArgs) -> Result<()> {
                 map: config.map.clone(),
                 costmap: config.costmap.clone(),
             };
+            work.push((name, seed, setup));
+        }
+    }
+    // Scenes are independent: they run side by side on the thread pool (`--threads`), each
+    // with its own simulator, map and grid, and come back in order, so the result does not
+    // depend on which finishes first.
+    let runs = work
+        .into_par_iter()
+        .map(|(name, seed, setup)| {
+            let tagged = |m: &str| say(&format!("[{name}] {m}"));
             let report = navigate(
                 &setup,
                 estimator.as_ref(),
                 &nav,
                 nav.seed.wrapping_add(seed),
-                &say,
+                &tagged,
             )
             .with_context(|| format!("scene {name}"))?;
             let kinds: Vec<&str> = report.legs.iter().map(|l| l.kind.name()).collect();
-            say(&format!("  goals: {}", kinds.join(", ")));
-            runs.push(SceneRun {
+            tagged(&format!("goals: {}", kinds.join(", ")));
+            Ok(SceneRun {
                 scene: name,
                 report,
-            });
-        }
-    }
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
     if runs.is_empty() {
         bail!(
             "no scene held --goals {} goals: {}",

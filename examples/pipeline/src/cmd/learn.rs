@@ -12,7 +12,7 @@ use voxmap::FeatureSet;
 use super::{DeviceArg, open_device};
 use trav_pipeline::data::{
     CUBE_VOXELS, PREDICT_TILE_VOXELS, feature_names, feature_set_of, model_context,
-    read_labelled_csv, read_labelled_csvs, score, tile, tile_with_context,
+    read_labelled_csv, read_labelled_csvs, score, score_with_log_loss, tile, tile_with_context,
 };
 
 /// Training cubes need this many voxels (as the online graph's training cubes: ≥ 100).
@@ -296,6 +296,8 @@ struct EvalReport {
     f1_class: &'static str,
     /// Labelled voxels scored.
     n: u64,
+    /// Mean binary cross-entropy of p(TR) over them, nats per voxel.
+    log_loss: f64,
     /// The decision threshold used.
     threshold: f32,
     /// Confusion matrix (positive = TR).
@@ -325,7 +327,7 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
             .into_iter()
             .map(|t| t.sample)
             .collect();
-    let s = score(&model, &samples, a.threshold)?;
+    let (s, log_loss) = score_with_log_loss(&model, &samples, a.threshold)?;
     println!(
         "{}",
         serde_json::to_string(&EvalReport {
@@ -333,6 +335,7 @@ pub fn cmd_eval(a: &EvalArgs) -> Result<()> {
             f1: s.f1,
             f1_class: "TR",
             n: s.n,
+            log_loss,
             threshold: a.threshold,
             confusion: s.confusion,
             device: device_name,

@@ -17,6 +17,7 @@ use trav_pipeline::Estimator;
 use trav_pipeline::estimator::map_voxels;
 use trav_pipeline::recording::RobotBoxes;
 
+use super::report::{Belief, CollisionEvent};
 use super::routes::{LegRoutes, RouteParams, TruthGrid};
 use super::{Failure, GoalRow, NavConfig, NavReport, NavTotals, SourceRun};
 
@@ -156,6 +157,15 @@ struct Robot<'a> {
     estimate_s: f64,
 }
 
+/// A collided step: where, what, and what the grid held there before it.
+struct Contact {
+    at: Point2<f64>,
+    hit: &'static str,
+    rigid: bool,
+    belief: Belief,
+    cost: Option<f32>,
+}
+
 /// A replan's outcome.
 enum Planned {
     /// A path (world frame, robot cell excluded).
@@ -217,20 +227,45 @@ impl<'a> Robot<'a> {
         Point3::from(self.sim.pose().estimated.translation.vector)
     }
 
-    /// One simulator step, its sweep integrated; whether the collision flag is set (then the
-    /// collision box's centre joins the collision points with `bump_memory`).
-    fn step(&mut self) -> bool {
+    /// One simulator step, its sweep integrated; the contact while the collision flag is set
+    /// (then the collision box's centre joins the collision points with `bump_memory`).
+    fn step(&mut self) -> Option<Contact> {
         let step = self.sim.step();
         let robot = Point3::from(step.pose.estimated.translation.vector);
         self.map.set_center(&robot);
         self.map
             .integrate(&trav_pipeline::source::sweep_rays(&step.sweep));
-        let collided = step.pose.collision == CollisionState::Collision;
-        if collided && self.config.bump_memory {
-            let p = step.pose.estimated * Point3::from(self.bumper);
-            self.grid.add_bump(&p.xy(), self.config.bump_radius_m);
+        if step.pose.collision != CollisionState::Collision {
+            return None;
         }
-        collided
+        let at = (step.pose.estimated * Point3::from(self.bumper)).xy();
+        // What stopped it (the simulator's ground truth): the first contact, or the slope.
+        let (hit, rigid) = match step.pose.contacts.first() {
+            Some(&id) => match self.sim.scene().objects().get(id) {
+                Some(object) => (object.kind.name(), object.extinction.is_none()),
+                None => ("object", true),
+            },
+            None => ("slope", false),
+        };
+        let (belief, cost) = if self.grid.bumped_at(&at) {
+            (Belief::Bumped, None)
+        } else {
+            match self.grid.cost_at(&at) {
+                Some(c) if c.is_finite() => (Belief::Traversable, Some(c)),
+                Some(c) if c.is_infinite() => (Belief::Lethal, None),
+                _ => (Belief::Unknown, None),
+            }
+        };
+        if self.config.bump_memory {
+            self.grid.add_bump(&at, self.config.bump_radius_m);
+        }
+        Some(Contact {
+            at,
+            hit,
+            rigid,
+            belief,
+            cost,
+        })
     }
 
     /// The costmap around the robot, or `None` while the window holds no voxel.
@@ -341,7 +376,10 @@ struct GoalDrive {
     /// `best[k]`: the closest to the goal after k steps.
     best: Vec<f64>,
     collisions: usize,
+    events: Vec<CollisionEvent>,
     collision_steps: usize,
+    /// Steps whose motion the simulator refused.
+    blocked_steps: usize,
     replans: usize,
     recoveries: usize,
     in_collision: bool,
@@ -368,7 +406,9 @@ impl GoalDrive {
             driven: vec![0.0],
             best: vec![distance(from, goal)],
             collisions: 0,
+            events: Vec::new(),
             collision_steps: 0,
+            blocked_steps: 0,
             replans: 0,
             recoveries: 0,
             in_collision: false,
@@ -470,9 +510,10 @@ impl GoalDrive {
     /// One simulator step and its bookkeeping; a recovery that ends stops the robot and
     /// replans at once.
     fn advance(&mut self, robot: &mut Robot<'_>) -> Result<()> {
-        let collided = robot.step();
+        let contact = robot.step();
         if robot.sim.pose().block.is_some() {
             self.refused += 1;
+            self.blocked_steps += 1;
         } else {
             self.refused = 0;
         }
@@ -487,13 +528,21 @@ impl GoalDrive {
                 Mode::Recovering { steps: left }
             };
         }
-        if collided {
+        if let Some(c) = &contact {
             self.collision_steps += 1;
             if !self.in_collision {
                 self.collisions += 1;
+                self.events.push(CollisionEvent {
+                    time_s: robot.sim.time() - self.t0,
+                    at: [c.at.x, c.at.y],
+                    hit: c.hit.to_string(),
+                    rigid: c.rigid,
+                    belief: c.belief,
+                    cost: c.cost,
+                });
             }
         }
-        self.in_collision = collided;
+        self.in_collision = contact.is_some();
         self.driven.push(robot.sim.distance_driven() - self.d0);
         let closest = self.best[self.best.len() - 1].min(distance(robot.truth_xy(), self.goal));
         self.best.push(closest);
@@ -512,7 +561,9 @@ impl GoalDrive {
             distance_m: robot.sim.distance_driven() - self.d0,
             final_distance_m: distance(robot.truth_xy(), self.goal),
             collisions: self.collisions,
+            rigid_collisions: self.events.iter().filter(|e| e.rigid).count(),
             collision_steps: self.collision_steps,
+            blocked_s: self.blocked_steps as f64 * robot.sim.config().lidar.sweep_period(),
             replans: self.replans,
             recoveries: self.recoveries,
             failure: match outcome {
@@ -520,6 +571,7 @@ impl GoalDrive {
                 Outcome::Failed(f) => Some(f),
             },
             wall_s,
+            collision_events: self.events.clone(),
         }
     }
 }
@@ -542,7 +594,7 @@ pub fn run_source(
     robot.sim.set_driver(Driver::Stopped)?;
     let warmup = (config.warmup_s / dt).round().max(1.0) as usize;
     for _ in 0..warmup {
-        robot.step();
+        let _standing = robot.step();
     }
     let windows = Windows::new(config, dt);
     let mut rows = Vec::with_capacity(goals.len());
@@ -569,6 +621,7 @@ pub fn run_source(
         time_s: rows.iter().map(|r| r.time_s).sum(),
         distance_m: rows.iter().map(|r| r.distance_m).sum(),
         collisions: rows.iter().map(|r| r.collisions).sum(),
+        rigid_collisions: rows.iter().map(|r| r.rigid_collisions).sum(),
         wall_s: wall.elapsed().as_secs_f64(),
         estimate_s: robot.estimate_s,
         by_kind: Default::default(),
@@ -656,13 +709,14 @@ pub fn navigate(
         }
         run.totals.tally_kinds(&run.goals);
         say(&format!(
-            "  {}: {}/{} goals, {:.0} s, {:.1} m, {} collisions ({:.0} s wall)",
+            "  {}: {}/{} goals, {:.0} s, {:.1} m, {} collisions ({} rigid) ({:.0} s wall)",
             run.source,
             run.totals.reached,
             run.totals.goals,
             run.totals.time_s,
             run.totals.distance_m,
             run.totals.collisions,
+            run.totals.rigid_collisions,
             run.totals.wall_s
         ));
         sources.push(run);

@@ -70,6 +70,7 @@ pub use report::{Failure, GoalRow, NavReport, NavTotals, Navigation, SourceRun};
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::experiment::{CostSource, run_source, sample_goals};
+    use super::report::Belief;
     use super::*;
     use costmap::{CostmapConfig, RigidWorldConfig};
     use forest_sim::{Material, ObjectKind, ObjectShape, SceneObject, Terrain, Traversability};
@@ -267,6 +268,63 @@ mod tests {
         assert!(row.distance_m > 6.0, "{row:?}");
     }
 
+    /// A dense bush: an NTR permeable medium (it stops the robot; not a rigid object).
+    fn bush_wall(min: [f64; 2], max: [f64; 2], height: f64) -> SceneObject {
+        SceneObject {
+            kind: ObjectKind::Bush,
+            material: Material::Foliage,
+            label: Traversability::NonTraversable,
+            extinction: Some(20.0),
+            ..wall(min, max, height)
+        }
+    }
+
+    #[test]
+    fn collisions_are_counted_with_what_stopped_the_robot_and_what_the_grid_held() {
+        // A baseline blind below 2.5 m sees a 2 m obstacle as ground and drives into it.
+        let blind = NavConfig {
+            baseline: RigidWorldConfig {
+                step_height_m: 2.5,
+                clearance_height_m: 3.0,
+                ..RigidWorldConfig::default()
+            },
+            goal_timeout_s: 12.0,
+            ..quick()
+        };
+        for (obstacle, hit, rigid) in [
+            (wall([2.0, -3.0], [2.3, 3.0], 2.0), "wall", true),
+            (bush_wall([2.0, -3.0], [2.3, 3.0], 2.0), "bush", false),
+        ] {
+            let s = setup(scene(vec![obstacle]));
+            let run = run_source(&s, CostSource::Geometric, &[[4.5, 0.0]], &blind).unwrap();
+            let row = &run.goals[0];
+            assert!(row.collisions >= 1, "{hit}: {row:?}");
+            assert_eq!(row.collision_events.len(), row.collisions, "{row:?}");
+            let first = &row.collision_events[0];
+            assert_eq!((first.hit.as_str(), first.rigid), (hit, rigid), "{first:?}");
+            // The grid held a finite cost there: the cost source rated it traversable.
+            assert_eq!(first.belief, Belief::Traversable, "{first:?}");
+            assert!(first.cost.is_some_and(f32::is_finite), "{first:?}");
+            // The collision box's centre, 0.25 m ahead of base_link, at the face (x = 2).
+            assert!((first.at[0] - 2.0).abs() < 0.25, "{first:?}");
+            assert!(first.at[1].abs() < 0.5, "{first:?}");
+            assert!(first.time_s > 0.0 && first.time_s <= row.time_s);
+            let expected_rigid = if rigid { row.collisions } else { 0 };
+            assert_eq!(row.rigid_collisions, expected_rigid, "{row:?}");
+            // Each collision refuses the motion for at least one step (0.1 s).
+            assert!(
+                row.blocked_s >= 0.1 * row.collisions as f64 - 1e-9,
+                "{row:?}"
+            );
+            assert_eq!(run.totals.collisions, row.collisions);
+            assert_eq!(run.totals.rigid_collisions, row.rigid_collisions);
+            // Later collisions near the first are inside its bump circle or elsewhere.
+            for e in &row.collision_events[1..] {
+                assert_eq!(e.hit, hit);
+            }
+        }
+    }
+
     #[test]
     fn an_enclosed_goal_fails_with_a_reason() {
         // The goal sits inside a closed 2 m high box: unreachable by any route.
@@ -427,11 +485,14 @@ mod tests {
             distance_m: 5.0,
             final_distance_m: 0.1,
             collisions: 1,
+            rigid_collisions: 1,
             collision_steps: 2,
+            blocked_s: 0.2,
             replans: 3,
             recoveries: 0,
             failure: (!success).then_some(Failure::NoProgress),
             wall_s: 0.5,
+            collision_events: vec![],
         };
         let nav = Navigation::Done(Box::new(NavReport {
             start: [0.0, 0.0],

@@ -22,6 +22,55 @@ pub enum Failure {
     NoPath,
 }
 
+/// What the navigation grid held where the robot collided, when it collided: why the planner
+/// let it drive there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Belief {
+    /// Never seen (planned through at `nav.unknown_cost`).
+    Unknown,
+    /// Lethal or inscribed: the planner knew, and the robot drove there all the same (its
+    /// footprint beyond the inscribed disc, the escape radius, or the path follower's
+    /// tracking).
+    Lethal,
+    /// Near an earlier collision point ([`crate::nav::NavConfig::bump_memory`]).
+    Bumped,
+    /// A finite cost: the cost source rated it traversable.
+    Traversable,
+}
+
+impl Belief {
+    /// The name in reports.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Self::Unknown => "unknown",
+            Self::Lethal => "lethal",
+            Self::Bumped => "bumped",
+            Self::Traversable => "traversable",
+        }
+    }
+}
+
+/// One collision (a rising edge of the collision flag): what stopped the robot and what the
+/// planner believed there.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CollisionEvent {
+    /// Sim time since the goal started, seconds.
+    pub time_s: f64,
+    /// The collision box's centre (world x, y, the robot's pose estimate), metres.
+    pub at: [f64; 2],
+    /// What stopped the robot: the first contact's object kind (`trunk`, `bush`, …, from the
+    /// simulator's ground truth), or `slope`.
+    pub hit: String,
+    /// The contact is a rigid (opaque) object, not a dense permeable medium (an NTR bush or
+    /// hedge) or a slope.
+    pub rigid: bool,
+    /// The navigation grid at [`at`](Self::at) just before the collision.
+    pub belief: Belief,
+    /// The grid's cost there when [`Belief::Traversable`], cost units.
+    pub cost: Option<f32>,
+}
+
 /// One goal of one cost source.
 #[derive(Clone, Debug, Serialize)]
 pub struct GoalRow {
@@ -44,8 +93,13 @@ pub struct GoalRow {
     pub final_distance_m: f64,
     /// Collisions (rising edges of the collision flag).
     pub collisions: usize,
+    /// Collisions with rigid (opaque) objects ([`CollisionEvent::rigid`]).
+    pub rigid_collisions: usize,
     /// Steps with the collision flag set.
     pub collision_steps: usize,
+    /// Sim time the simulator refused the robot's motion (pushing against an obstacle, or the
+    /// body's side or rear against one while turning), seconds.
+    pub blocked_s: f64,
     /// Replans.
     pub replans: usize,
     /// Recovery manoeuvres (backing off or creeping forward).
@@ -54,6 +108,8 @@ pub struct GoalRow {
     pub failure: Option<Failure>,
     /// Wall time, seconds.
     pub wall_s: f64,
+    /// Every collision, in order.
+    pub collision_events: Vec<CollisionEvent>,
 }
 
 /// Totals of one cost source over its goals.
@@ -69,6 +125,8 @@ pub struct NavTotals {
     pub distance_m: f64,
     /// Collisions.
     pub collisions: usize,
+    /// Collisions with rigid (opaque) objects.
+    pub rigid_collisions: usize,
     /// Wall time (mapping, costmaps, planning and the simulator), seconds.
     pub wall_s: f64,
     /// Wall time of the p(TR) estimates (model inference or the geometric rule), seconds.
@@ -87,6 +145,8 @@ pub struct KindTotals {
     pub reached: usize,
     /// Collisions.
     pub collisions: usize,
+    /// Collisions with rigid (opaque) objects.
+    pub rigid_collisions: usize,
 }
 
 impl NavTotals {
@@ -99,6 +159,7 @@ impl NavTotals {
                 t.goals += 1;
                 t.reached += usize::from(r.success);
                 t.collisions += r.collisions;
+                t.rigid_collisions += r.rigid_collisions;
             }
         }
     }
@@ -188,14 +249,14 @@ impl Navigation {
         );
         h.push_str(
             "<table><tr><th>costmap</th><th>goal</th><th>kind</th><th>straight (m)</th><th>success</th>\
-             <th>time (s)</th><th>distance (m)</th><th>collisions</th><th>replans</th>\
+             <th>time (s)</th><th>distance (m)</th><th>collisions (rigid)</th><th>replans</th>\
              <th>failure</th></tr>",
         );
         for s in &report.sources {
             for g in &s.goals {
                 let _ = write!(
                     h,
-                    "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+                    "<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.1}</td><td>{}</td><td>{:.1}</td><td>{:.1}</td><td>{} ({})</td><td>{}</td><td>{}</td></tr>",
                     s.source,
                     g.goal,
                     g.kind.map_or("", |k| k.name()),
@@ -204,6 +265,7 @@ impl Navigation {
                     g.time_s,
                     g.distance_m,
                     g.collisions,
+                    g.rigid_collisions,
                     g.replans,
                     g.failure.map_or("", |f| f.as_str()),
                 );
@@ -211,7 +273,7 @@ impl Navigation {
             let t = &s.totals;
             let _ = write!(
                 h,
-                "<tr><th>{}</th><th>all</th><th>{}</th><th></th><th>{}/{}</th><th>{:.1}</th><th>{:.1}</th><th>{}</th><th></th><th>{:.0} s wall</th></tr>",
+                "<tr><th>{}</th><th>all</th><th>{}</th><th></th><th>{}/{}</th><th>{:.1}</th><th>{:.1}</th><th>{} ({})</th><th></th><th>{:.0} s wall</th></tr>",
                 s.source,
                 t.by_kind
                     .iter()
@@ -223,6 +285,7 @@ impl Navigation {
                 t.time_s,
                 t.distance_m,
                 t.collisions,
+                t.rigid_collisions,
                 t.wall_s
             );
         }
