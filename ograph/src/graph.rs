@@ -336,12 +336,7 @@ impl OGraph {
             ntr_growth_max_permeability: max_permeability,
             ..self.config.clone()
         };
-        config.validate()?;
-        // Growth over the whole graph reads every voxel: evicted tiles come back first.
-        self.reload_all()?;
-        self.config = config;
-        self.grown = self.grow_ntr();
-        Ok(())
+        self.regrow_with(config)
     }
 
     /// Changes which collision NTR labels train
@@ -356,6 +351,12 @@ impl OGraph {
             collision_ntr_max_permeability: max_permeability,
             ..self.config.clone()
         };
+        self.regrow_with(config)
+    }
+
+    /// Validates `config`, takes it and recomputes NTR growth over the whole graph (which reads
+    /// every voxel: evicted tiles come back first); nothing changes on an invalid config.
+    fn regrow_with(&mut self, config: OGraphConfig) -> Result<()> {
         config.validate()?;
         self.reload_all()?;
         self.config = config;
