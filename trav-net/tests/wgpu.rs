@@ -20,6 +20,7 @@ mod common;
 use std::sync::Arc;
 use std::time::Duration;
 
+use trav_net::burn::module::{Module, ModuleVisitor, Param};
 use trav_net::burn::tensor::{DType, Device, Tensor, TensorData};
 use trav_net::{
     ComputeDevice, CoordSet, DeviceKernelMap, OnlineConfig, OnlineLearner, OnlineSample,
@@ -39,6 +40,21 @@ fn gpu() -> Device {
         Ok(device) => device,
         Err(e) => panic!("{e} (these tests need a wgpu adapter; CI installs lavapipe)"),
     }
+}
+
+/// Every float parameter of a module, in visiting order, as bits.
+fn weights<M: Module>(module: &M) -> Vec<u32> {
+    struct Collect(Vec<u32>);
+    impl ModuleVisitor for Collect {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            let data = param.val().into_data().convert::<f32>();
+            let values = data.try_into_vec::<f32>().unwrap();
+            self.0.extend(values.iter().map(|v| v.to_bits()));
+        }
+    }
+    let mut collect = Collect(Vec::new());
+    module.visit(&mut collect);
+    collect.0
 }
 
 fn assert_close(what: &str, gpu: &[f64], cpu: &[f64], tol: f64) {
@@ -236,11 +252,26 @@ fn inference_matches_cpu_and_checkpoints_move_between_devices() {
     trained.save(dir.path().join("gpu")).unwrap();
     let on_cpu = TravModel::load(dir.path().join("gpu"), &cpu).unwrap();
     let back = TravModel::load(dir.path().join("gpu"), &gpu).unwrap();
+    // The weights round-trip bit-exactly through either device.
+    let w = weights(&trained.net);
+    assert!(w.len() > 1000, "{} parameters", w.len());
+    assert!(
+        weights(&back.net) == w,
+        "a wgpu checkpoint reloaded on wgpu holds the same weights"
+    );
+    assert!(
+        weights(&on_cpu.net) == w,
+        "a wgpu checkpoint reloaded on the CPU holds the same weights"
+    );
+    // Predictions of the same weights on wgpu agree to rounding only: the scatter sums with
+    // atomic adds, whose order varies from run to run.
     let gpu_p = f32s(&trained.predict(&s.coords, &s.features).unwrap());
-    assert_eq!(
-        f32s(&back.predict(&s.coords, &s.features).unwrap()),
-        gpu_p,
-        "a wgpu checkpoint reloaded on wgpu predicts bit-exactly"
+    let again = f32s(&back.predict(&s.coords, &s.features).unwrap());
+    assert_close(
+        "a reloaded wgpu checkpoint on wgpu",
+        &again,
+        &gpu_p,
+        LAYER_TOL,
     );
     let cpu_p = f32s(&on_cpu.predict(&s.coords, &s.features).unwrap());
     assert_close("inference of a wgpu-trained model", &gpu_p, &cpu_p, NET_TOL);
