@@ -184,6 +184,17 @@ fn train_and_eval_reject_values_that_used_to_give_empty_models() {
         &["train", "--data", c, "--validation", "1.5", "--out", o],
         "--validation 1.5",
     );
+    assert_fails_with(
+        &["train", "--data", c, "--batch-size", "0", "--out", o],
+        "--batch-size 0",
+    );
+    for lr in ["0", "-0.001", "NaN", "inf"] {
+        assert_fails_with(
+            &["train", "--data", c, &format!("--lr={lr}"), "--out", o],
+            &format!("--lr {lr}"),
+        );
+    }
+    assert!(!out.exists());
     for t in ["2", "0", "-0.5", "NaN"] {
         assert_fails_with(
             &["eval", "--model", o, "--data", c, "--threshold", t],
@@ -218,23 +229,7 @@ fn a_resolution_mismatch_is_named_as_one() {
 #[test]
 fn train_validates_on_held_out_cubes_and_eval_names_the_f1_class() {
     let dir = tempfile::tempdir().unwrap();
-    // Two well-separated 3.2 m cubes of 0.1 m voxels, 120 voxels each, a plane at z = 0.05
-    // with TR on the left half and NTR on the right.
-    let mut text = String::from("x,y,z,label,permeability,occupancy_prob\n");
-    for cube in 0..4 {
-        let x0 = f64::from(cube) * 6.4;
-        for i in 0..12 {
-            for j in 0..10 {
-                let (x, y) = (x0 + 0.05 + 0.1 * f64::from(i), 0.05 + 0.1 * f64::from(j));
-                let tr = i < 6;
-                let perm = if tr { 0.9 } else { 0.1 };
-                text.push_str(&format!(
-                    "{x:.3},{y:.3},0.050,{},{perm},0.7\n",
-                    u8::from(tr)
-                ));
-            }
-        }
-    }
+    let text = four_cubes_csv();
     let csv = dir.path().join("v.csv");
     std::fs::write(&csv, text).unwrap();
     let c = csv.to_str().unwrap();
@@ -285,6 +280,98 @@ fn train_validates_on_held_out_cubes_and_eval_names_the_f1_class() {
     .map(|k| conf[k].as_u64().unwrap())
     .sum();
     assert_eq!(sum, 480);
+}
+
+/// Four well-separated 3.2 m cubes of 0.1 m voxels, 120 voxels each, a plane at z = 0.05 with
+/// TR on the left half and NTR on the right.
+fn four_cubes_csv() -> String {
+    let mut text = String::from("x,y,z,label,permeability,occupancy_prob\n");
+    for cube in 0..4 {
+        let x0 = f64::from(cube) * 6.4;
+        for i in 0..12 {
+            for j in 0..10 {
+                let (x, y) = (x0 + 0.05 + 0.1 * f64::from(i), 0.05 + 0.1 * f64::from(j));
+                let tr = i < 6;
+                let perm = if tr { 0.9 } else { 0.1 };
+                text.push_str(&format!(
+                    "{x:.3},{y:.3},0.050,{},{perm},0.7\n",
+                    u8::from(tr)
+                ));
+            }
+        }
+    }
+    text
+}
+
+#[test]
+fn train_takes_its_batch_size_patience_and_seed() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("v.csv");
+    std::fs::write(&csv, four_cubes_csv()).unwrap();
+    let c = csv.to_str().unwrap();
+    let train = |name: &str, extra: &[&str]| -> (serde_json::Value, String, std::path::PathBuf) {
+        let model = dir.path().join(name);
+        let mut args = vec![
+            "train",
+            "--data",
+            c,
+            "--features",
+            "permeability,occupancy_prob",
+            "--base-width",
+            "4",
+            "--levels",
+            "2",
+            "--quiet",
+            "--out",
+            model.to_str().unwrap(),
+        ];
+        args.extend_from_slice(extra);
+        let o = bin().args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        let json = &err[err.find("trained; ").unwrap() + 9..];
+        (serde_json::from_str(json.trim()).unwrap(), err, model)
+    };
+    let predict = |model: &std::path::Path| -> String {
+        let out = model.with_extension("csv");
+        run_ok(&[
+            "predict",
+            "--model",
+            model.to_str().unwrap(),
+            "--data",
+            c,
+            "--all-voxels",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        std::fs::read_to_string(out).unwrap()
+    };
+    // 4 cubes in batches of 3: ceil(4 / 3) = 2 steps an epoch; a patience longer than the
+    // epochs never stops early.
+    let flags = ["--epochs", "3", "--batch-size", "3", "--patience", "10"];
+    let (a, err, ma) = train("a", &[&flags[..], &["--seed", "5"]].concat());
+    assert_eq!(
+        (a["cubes"].as_u64(), a["epochs"].as_u64()),
+        (Some(4), Some(3)),
+        "{a}"
+    );
+    assert_eq!(a["steps"], 6, "{a}");
+    assert_eq!(a["early_stopped"], false, "{a}");
+    assert!(
+        err.contains("warning: 4 training cubes at --batch-size 3 make 2 optimiser step(s)"),
+        "{err}"
+    );
+    let (one, _, _) = train(
+        "one",
+        &["--epochs", "3", "--batch-size", "1", "--patience", "10"],
+    );
+    assert_eq!(one["steps"], 12, "{one}");
+    // The same data, flags and seed train the same model; another seed another one.
+    let (_, _, mb) = train("b", &[&flags[..], &["--seed", "5"]].concat());
+    let (_, _, mc) = train("c", &[&flags[..], &["--seed", "6"]].concat());
+    let (pa, pb, pc) = (predict(&ma), predict(&mb), predict(&mc));
+    assert_eq!(pa, pb);
+    assert_ne!(pa, pc);
 }
 
 #[test]

@@ -43,6 +43,12 @@ pub struct BaseModelArgs {
     /// random start costs).
     #[arg(long, default_value_t = 8)]
     base_width: usize,
+    /// Cubes per mini-batch (as `train --batch-size`).
+    #[arg(long, default_value_t = trav_net::TrainConfig::default().batch_size)]
+    batch_size: usize,
+    /// Early-stop patience, epochs (as `train --patience`).
+    #[arg(long, default_value_t = trav_net::TrainConfig::default().patience)]
+    patience: usize,
     /// A `run` config (TOML) whose `[sim]` section sets the scene size and lidar columns
     /// (drift is always off: the labels must line up with the map).
     #[arg(long)]
@@ -143,6 +149,10 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
         epochs: a.epochs,
         base_width: a.base_width,
         levels: 4,
+        batch_size: a.batch_size,
+        lr: trav_net::TrainConfig::default().lr,
+        patience: a.patience,
+        seed: trav_net::TrainConfig::default().seed,
         resolution,
         validation: 0.0,
         progress: true,

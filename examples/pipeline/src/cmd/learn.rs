@@ -15,6 +15,9 @@ use trav_pipeline::data::{
     read_labelled_csv, read_labelled_csvs, score, score_with_log_loss, tile, tile_with_context,
 };
 
+/// `train` warns below this many optimiser steps an epoch.
+const FEW_STEPS_PER_EPOCH: usize = 8;
+
 /// Training cubes need this many voxels (as the online graph's training cubes: ≥ 100).
 const MIN_TRAIN_CUBE_VOXELS: usize = 100;
 
@@ -44,6 +47,20 @@ pub struct TrainArgs {
     /// UNet levels.
     #[arg(long, default_value_t = 4)]
     levels: usize,
+    /// Cubes per mini-batch (the paper's 64). A small data set of a few dozen cubes trains in
+    /// one or two steps an epoch at 64: lower it there.
+    #[arg(long, default_value_t = TrainConfig::default().batch_size)]
+    batch_size: usize,
+    /// Adam learning rate.
+    #[arg(long, default_value_t = TrainConfig::default().lr)]
+    lr: f64,
+    /// Early stop when the epoch's training loss has not improved for this many epochs
+    /// (the paper's 2).
+    #[arg(long, default_value_t = TrainConfig::default().patience)]
+    patience: usize,
+    /// Seed of the weights' initialisation, the shuffling and the augmentation.
+    #[arg(long, default_value_t = TrainConfig::default().seed)]
+    seed: u64,
     /// Voxel size of the CSVs, metres.
     #[arg(long, default_value_t = 0.1)]
     resolution: f64,
@@ -68,6 +85,10 @@ pub struct TrainSummary {
     pub labelled: usize,
     /// Epochs trained.
     pub epochs: usize,
+    /// Optimiser steps taken (one per mini-batch: `ceil(cubes / batch_size)` an epoch).
+    pub steps: usize,
+    /// Whether early stopping ended training before `--epochs`.
+    pub early_stopped: bool,
     /// Training loss of the last epoch.
     pub final_loss: f64,
     /// Training time, seconds.
@@ -101,6 +122,14 @@ pub struct TrainSetup {
     pub base_width: usize,
     /// UNet levels.
     pub levels: usize,
+    /// Cubes per mini-batch (≥ 1).
+    pub batch_size: usize,
+    /// Adam learning rate.
+    pub lr: f64,
+    /// Early-stop patience, epochs.
+    pub patience: usize,
+    /// Seed of initialisation, shuffling and augmentation.
+    pub seed: u64,
     /// Voxel size of the CSVs, metres.
     pub resolution: f64,
     /// Fraction of cubes held out for validation, in [0, 0.9].
@@ -119,6 +148,10 @@ pub fn cmd_train(a: &TrainArgs) -> Result<()> {
         epochs: a.epochs,
         base_width: a.base_width,
         levels: a.levels,
+        batch_size: a.batch_size,
+        lr: a.lr,
+        patience: a.patience,
+        seed: a.seed,
         resolution: a.resolution,
         validation: a.validation,
         progress: !a.quiet,
@@ -150,6 +183,21 @@ pub fn train_model(
     if setup.epochs == 0 {
         bail!("--epochs 0: train at least one epoch");
     }
+    let train = TrainConfig {
+        epochs: setup.epochs,
+        batch_size: setup.batch_size,
+        lr: setup.lr,
+        patience: setup.patience,
+        seed: setup.seed,
+        ..TrainConfig::default()
+    };
+    if setup.batch_size == 0 {
+        bail!("--batch-size 0: a mini-batch holds at least one cube");
+    }
+    if !(setup.lr.is_finite() && setup.lr > 0.0) {
+        bail!("--lr {}: must be finite and > 0", setup.lr);
+    }
+    train.validate()?;
     super::check_output_dir(out, "--out")?;
     let (device, device_name) = open_device(setup.device)?;
     if !(setup.validation.is_finite() && (0.0..=0.9).contains(&setup.validation)) {
@@ -178,18 +226,26 @@ pub fn train_model(
     }
     let net = TravNetConfig::offline(set.len())
         .with_base_width(setup.base_width)
-        .with_levels(setup.levels);
+        .with_levels(setup.levels)
+        .with_seed(setup.seed);
     net.validate().context("--base-width / --levels")?;
-    let train = TrainConfig {
-        epochs: setup.epochs,
-        ..TrainConfig::default()
-    };
     let (samples, held_out) = split_validation(samples, setup.validation, train.seed);
     if samples.is_empty() {
         bail!(
             "--validation {}: no training cube left of {}",
             setup.validation,
             held_out.len()
+        );
+    }
+    let steps_per_epoch = samples.len().div_ceil(train.batch_size);
+    if steps_per_epoch < FEW_STEPS_PER_EPOCH {
+        eprintln!(
+            "warning: {} training cubes at --batch-size {} make {steps_per_epoch} optimiser step(s) \
+             an epoch, and early stopping (--patience {}) may end training after a few steps; \
+             a smaller --batch-size trains more",
+            samples.len(),
+            train.batch_size,
+            train.patience
         );
     }
     let lr = train.lr;
@@ -235,6 +291,8 @@ pub fn train_model(
         voxels: samples.iter().map(|s| s.len()).sum(),
         labelled: samples.iter().map(|s| s.labelled()).sum(),
         epochs: fit.epoch_losses.len(),
+        steps: fit.steps,
+        early_stopped: fit.early_stopped,
         final_loss: fit.epoch_losses.last().copied().unwrap_or(f64::NAN),
         seconds: fit.seconds,
         device: device_name,
