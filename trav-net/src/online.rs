@@ -150,6 +150,12 @@ pub struct OnlineConfig {
     /// labels in a new world adjust the base model instead of pulling it wherever they point.
     #[serde(default)]
     pub base_anchor: f32,
+    /// Distillation strength of a base model's fine-tuning (`bm1-*`; not in the paper; `0`:
+    /// off): every step adds `base_distill · mean BCE(p, q_base)` over the unlabelled voxels of
+    /// the batch ([`Trainer::distill_from`]), so the voxels the robot's labels do not reach keep
+    /// the base model's p(TR) while the labelled ones adapt.
+    #[serde(default)]
+    pub base_distill: f32,
     /// Which weights a base model's (`bm1-*`) fine-tuning updates (not in the paper, which
     /// fine-tunes all): [`TrainableWeights::Decoder`] or [`TrainableWeights::Head`] keep the
     /// base's encoder as the pre-trained representation and adapt only what sits on top, as
@@ -196,6 +202,7 @@ impl Default for OnlineConfig {
             lr_warmup_steps: 100,
             refit_base_scaler: false,
             base_anchor: 0.0,
+            base_distill: 0.0,
             base_trainable: TrainableWeights::All,
             selection: ModelSelection::Latest,
             selection_margin: 0.0,
@@ -236,7 +243,7 @@ impl OnlineConfig {
 
     /// Checks every field: `n_adapt`, `cycle_period_s` and `ensemble_size` > 0, the ranges
     /// of [`TravNetConfig::validate`] and [`TrainConfig::validate`] for `net` and `train`, and
-    /// `base_anchor` and `selection_margin` finite and ≥ 0.
+    /// `base_anchor`, `base_distill` and `selection_margin` finite and ≥ 0.
     ///
     /// # Errors
     /// [`TravNetError::InvalidConfig`] naming the first bad field (in declaration order; a
@@ -271,6 +278,12 @@ impl OnlineConfig {
             self.base_anchor.is_finite() && self.base_anchor >= 0.0,
             "base_anchor",
             self.base_anchor,
+            "must be finite and >= 0",
+        )?;
+        check(
+            self.base_distill.is_finite() && self.base_distill >= 0.0,
+            "base_distill",
+            self.base_distill,
             "must be finite and >= 0",
         )?;
         check(
@@ -670,6 +683,7 @@ impl Worker {
                     &self.device,
                 )?;
                 t.anchor(self.config.base_anchor)?;
+                t.distill_from(Some(base.clone()), self.config.base_distill)?;
                 t.train_only(self.config.base_trainable)?;
                 Ok((t, self.config.train.fine_tune_lr))
             }

@@ -320,6 +320,9 @@ pub struct Trainer {
     class_weights: (f32, f32),
     /// L2-SP: the penalty weight and the anchored trainable weights ([`Trainer::anchor`]).
     anchor: Option<(f32, Vec<Tensor<1>>)>,
+    /// Distillation: the weight and the teacher whose p(TR) the unlabelled voxels are trained
+    /// towards ([`Trainer::distill_from`]).
+    teacher: Option<(f32, TravModel)>,
     /// The parameters the optimiser updates (`None`: all; [`Trainer::train_only`]).
     trainable: Option<Vec<ParamId>>,
 }
@@ -363,6 +366,7 @@ impl Trainer {
         Ok(Self {
             class_weights,
             anchor: None,
+            teacher: None,
             trainable: None,
             net: Some(net),
             ema: None,
@@ -425,6 +429,37 @@ impl Trainer {
             net.visit(&mut c);
             (weight, c.0)
         });
+        Ok(())
+    }
+
+    /// Distils `teacher` into the unlabelled voxels (Learning without Forgetting, Li and Hoiem
+    /// 2016, on the voxels the labels do not reach; not in the paper): every later step adds
+    /// `weight · mean BCE(p, q)` over the batch's unlabelled voxels to the loss, `p` this
+    /// network's p(TR) and `q` the teacher's on the same (augmented) cube, computed by the
+    /// teacher with its own scaler, in evaluation mode. A base model fine-tuned on a robot's
+    /// labels, which lie along its path, then keeps the base's judgement of everything the
+    /// robot did not touch instead of extrapolating those labels to it. `None` or a `weight` of
+    /// `0` removes the teacher. The reported losses stay the data term.
+    ///
+    /// # Errors
+    /// [`TravNetError::InvalidConfig`] for a negative or non-finite `weight`;
+    /// [`TravNetError::FeatureWidth`] when the teacher reads another number of features.
+    pub fn distill_from(&mut self, teacher: Option<TravModel>, weight: f32) -> Result<()> {
+        crate::error::check(
+            weight.is_finite() && weight >= 0.0,
+            "distill_weight",
+            weight,
+            "must be finite and >= 0",
+        )?;
+        if let Some(t) = &teacher
+            && t.config.in_features != self.net_config.in_features
+        {
+            return Err(TravNetError::FeatureWidth {
+                expected: self.net_config.in_features,
+                actual: t.config.in_features,
+            });
+        }
+        self.teacher = teacher.filter(|_| weight > 0.0).map(|t| (weight, t));
         Ok(())
     }
 
@@ -501,7 +536,26 @@ impl Trainer {
             TensorData::new(batch.features, [n, batch.n_features]),
             &self.device,
         );
+        // The teacher's p(TR) of every voxel, in batch order (the samples stacked in turn).
+        let soft = match &self.teacher {
+            Some((weight, teacher)) => {
+                let refs: Vec<&Sample> = augmented.iter().collect();
+                let q: Vec<f32> = match teacher.predict_samples(&refs) {
+                    Ok(q) => q.into_iter().flatten().collect(),
+                    Err(e) => {
+                        self.net = Some(net);
+                        return Err(e);
+                    }
+                };
+                Some((*weight, q))
+            }
+            None => None,
+        };
         let logits = net.forward(x, &levels);
+        let distill = soft.and_then(|(weight, q)| {
+            let unlabelled: Vec<bool> = batch.mask.iter().map(|m| !m).collect();
+            masked_bce_loss(logits.clone(), &q, &unlabelled, weight, weight)
+        });
         let Some(loss) = masked_bce_loss(
             logits,
             &batch.labels,
@@ -523,6 +577,10 @@ impl Trainer {
             .copied()
             .map(f64::from)
             .unwrap_or(f64::NAN);
+        let loss = match distill {
+            Some(d) => loss + d,
+            None => loss,
+        };
         let loss = match self.anchor_penalty(&net) {
             Ok(Some(penalty)) => loss + penalty,
             Ok(None) => loss,

@@ -31,6 +31,7 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
         lr_warmup_steps: 0,
         refit_base_scaler: false,
         base_anchor: 0.0,
+        base_distill: 0.0,
         base_trainable: TrainableWeights::All,
         selection: ModelSelection::Latest,
         selection_margin: 0.0,
@@ -448,6 +449,112 @@ mod anchor {
         );
     }
 
+    /// Mean |p − q| over the unlabelled voxels of `samples`, `p` and `q` the two models' p(TR).
+    fn unlabelled_gap(
+        p: &trav_net::TravModel,
+        q: &trav_net::TravModel,
+        samples: &[&Sample],
+    ) -> f64 {
+        let (pp, qq) = (
+            p.predict_samples(samples).unwrap(),
+            q.predict_samples(samples).unwrap(),
+        );
+        let (mut sum, mut n) = (0.0, 0usize);
+        for (s, (ps, qs)) in samples.iter().zip(pp.iter().zip(&qq)) {
+            for (i, m) in s.mask.iter().enumerate() {
+                if !m {
+                    sum += f64::from((ps[i] - qs[i]).abs());
+                    n += 1;
+                }
+            }
+        }
+        assert!(n > 50, "{n} unlabelled voxels");
+        sum / n as f64
+    }
+
+    /// Distillation into the unlabelled voxels: weight 0 (or no teacher) is plain training
+    /// step for step; the reported loss is the data term (equal to plain training's before the
+    /// first update); a strong weight keeps the unlabelled voxels' p(TR) near the teacher's
+    /// while plain training moves them with the labels.
+    #[test]
+    fn distillation_keeps_the_teachers_judgement_where_there_are_no_labels() {
+        let names = || vec!["indicator".to_string(), "noise".to_string()];
+        let (mut plain, samples) = trainer(3);
+        let (mut zero, _) = trainer(3);
+        let (mut distilled, _) = trainer(3);
+        let teacher = plain.model(names(), 0, "").unwrap();
+        zero.distill_from(Some(teacher.clone()), 0.0).unwrap();
+        distilled.distill_from(Some(teacher.clone()), 20.0).unwrap();
+        let refs: Vec<&Sample> = samples.iter().collect();
+        for step in 0..30 {
+            let batch = &refs[(step % 2) * 3..(step % 2) * 3 + 3];
+            let a = plain.step(batch, 1e-2).unwrap().unwrap();
+            let b = zero.step(batch, 1e-2).unwrap().unwrap();
+            let c = distilled.step(batch, 1e-2).unwrap().unwrap();
+            assert_eq!(a, b, "weight 0 is plain training (step {step})");
+            if step == 0 {
+                assert_eq!(a, c, "the reported loss is the data term");
+            }
+        }
+        let gap_plain = unlabelled_gap(&plain.model(names(), 0, "").unwrap(), &teacher, &refs);
+        let gap = unlabelled_gap(&distilled.model(names(), 0, "").unwrap(), &teacher, &refs);
+        assert!(
+            gap_plain > 0.05,
+            "plain training moved the unlabelled voxels: {gap_plain}"
+        );
+        assert!(
+            gap < 0.5 * gap_plain,
+            "distilled {gap} vs plain {gap_plain}"
+        );
+        // A teacher of another width is refused; a negative weight too.
+        let wide = TravNetConfig::new().with_in_features(3).with_base_width(4);
+        let other = trav_net::TravModel::untrained(
+            wide,
+            vec!["a".into(), "b".into(), "c".into()],
+            &default_cpu_device(),
+        )
+        .unwrap();
+        assert!(matches!(
+            distilled.distill_from(Some(other), 1.0),
+            Err(TravNetError::FeatureWidth {
+                expected: 2,
+                actual: 3
+            })
+        ));
+        assert!(matches!(
+            distilled.distill_from(Some(teacher), -1.0),
+            Err(TravNetError::InvalidConfig {
+                field: "distill_weight",
+                ..
+            })
+        ));
+    }
+
+    /// The masked loss with soft targets (what distillation trains on) against the
+    /// cross-entropy written out: `−w · mean(q ln σ(z) + (1 − q) ln(1 − σ(z)))`.
+    #[test]
+    fn the_masked_loss_with_soft_targets_is_the_cross_entropy() {
+        let z = [-3.0f32, -0.5, 0.0, 0.7, 2.5, 8.0];
+        let q = [0.1f32, 0.9, 0.5, 0.3, 1.0, 0.05];
+        let mask = [true, true, false, true, true, true];
+        let logits = Tensor::<2>::from_data(
+            burn::tensor::TensorData::new(z.to_vec(), [6, 1]),
+            &default_cpu_device(),
+        );
+        // Equal class weights: the soft target's class does not matter.
+        let loss = trav_net::masked_bce_loss(logits, &q, &mask, 0.7, 0.7).unwrap();
+        let got = f64::from(flat(loss)[0]);
+        let sigmoid = |z: f64| 1.0 / (1.0 + (-z).exp());
+        let (mut sum, mut n) = (0.0, 0.0);
+        for i in (0..6).filter(|&i| mask[i]) {
+            let (p, q) = (sigmoid(f64::from(z[i])), f64::from(q[i]));
+            sum -= q * p.ln() + (1.0 - q) * (1.0 - p).ln();
+            n += 1.0;
+        }
+        let want = 0.7 * sum / n;
+        assert!((got - want).abs() < 1e-5 * want, "{got} vs {want}");
+    }
+
     /// Encoder, decoder and head weights of a trainer's network.
     fn parts(t: &Trainer) -> [Vec<f32>; 3] {
         let m = t
@@ -519,6 +626,17 @@ mod anchor {
             config.validate(),
             Err(TravNetError::InvalidConfig {
                 field: "base_anchor",
+                ..
+            })
+        ));
+        let config = OnlineConfig {
+            base_distill: -0.5,
+            ..OnlineConfig::default()
+        };
+        assert!(matches!(
+            config.validate(),
+            Err(TravNetError::InvalidConfig {
+                field: "base_distill",
                 ..
             })
         ));

@@ -502,6 +502,13 @@ const ONLINE: Docs = &[
          the loss, per squared weight unit (0 = plain fine-tuning).",
     ),
     (
+        "base_distill",
+        "Distillation strength of a base model's (bm1-*) fine-tuning: every step adds \
+         base_distill times the mean cross-entropy between the network's p(TR) and the base \
+         model's on the batch's unlabelled voxels, so what the robot's labels do not reach keeps \
+         the base's judgement (0 = off).",
+    ),
+    (
         "base_trainable",
         "Which weights a base model's (bm1-*) fine-tuning updates: `all`, `decoder` (the up \
          blocks and the head; the base's encoder stays as pre-trained) or `head` (the logit \
