@@ -150,10 +150,15 @@ pub struct OnlineConfig {
     /// labels in a new world adjust the base model instead of pulling it wherever they point.
     #[serde(default)]
     pub base_anchor: f32,
-    /// Distillation strength of a base model's fine-tuning (`bm1-*`; not in the paper; `0`:
-    /// off): every step adds `base_distill · mean BCE(p, q_base)` over the unlabelled voxels of
-    /// the batch ([`Trainer::distill_from`]), so the voxels the robot's labels do not reach keep
-    /// the base model's p(TR) while the labelled ones adapt.
+    /// Distillation strength of a base model's fine-tuning (`bm1-*`; not in the paper, whose
+    /// value is `0`, off): every step adds `base_distill · mean BCE(p, q_base)` over the
+    /// unlabelled voxels of the batch ([`Trainer::distill_from`]), so the voxels the robot's
+    /// labels do not reach keep the base model's p(TR) while the labelled ones adapt. Default
+    /// 1.0: from a base model, pooled over five held-out scenes, the default world's run
+    /// ended at 0.742 against 0.683 and 0.715 without it (its deepest dip 0.58 against 0.41–0.52)
+    /// and the untuned world's at 0.439 against 0.425; 3.0 gave 0.759 and 0.422
+    /// (docs/measurements.md §14). The teacher's forward pass costs about 30 % of a cycle's
+    /// steps.
     #[serde(default)]
     pub base_distill: f32,
     /// Which weights a base model's (`bm1-*`) fine-tuning updates (not in the paper, which
@@ -202,7 +207,7 @@ impl Default for OnlineConfig {
             lr_warmup_steps: 100,
             refit_base_scaler: false,
             base_anchor: 0.0,
-            base_distill: 0.0,
+            base_distill: 1.0,
             base_trainable: TrainableWeights::All,
             selection: ModelSelection::Latest,
             selection_margin: 0.0,
@@ -212,7 +217,7 @@ impl Default for OnlineConfig {
 }
 
 impl OnlineConfig {
-    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in five fields:
+    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in six fields:
     /// - `cycle_period_s: 40.0`, the whole cycle period δt as the training budget (default 35
     ///   s: the step in flight may overrun the deadline by one step, so the cycle stays inside
     ///   δt = 40 s on 2 busy cores);
@@ -223,7 +228,9 @@ impl OnlineConfig {
     ///   cycle on (default 100 steps at `lr` first: at `lr` throughout the held-out MCC of the
     ///   pipeline's default run peaked near 0.6 and fell; without the warm-up a random start
     ///   learns too slowly at `fine_tune_lr`);
-    /// - `replay_capacity: 0`: every cube kept (default 256: a bounded uniform sample).
+    /// - `replay_capacity: 0`: every cube kept (default 256: a bounded uniform sample);
+    /// - `base_distill: 0.0`: a base model's fine-tuning without distillation into the
+    ///   unlabelled voxels (default 1.0).
     ///
     /// # Examples
     /// ```
@@ -237,6 +244,7 @@ impl OnlineConfig {
             train: TrainConfig::default(),
             lr_warmup_steps: 0,
             replay_capacity: 0,
+            base_distill: 0.0,
             ..Self::default()
         }
     }

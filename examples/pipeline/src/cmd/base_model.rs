@@ -44,10 +44,10 @@ pub struct BaseModelArgs {
     #[arg(long, default_value_t = 8)]
     base_width: usize,
     /// Cubes per mini-batch (as `train --batch-size`).
-    #[arg(long, default_value_t = trav_net::TrainConfig::default().batch_size)]
+    #[arg(long, default_value_t = super::learn::OFFLINE_BATCH_SIZE)]
     batch_size: usize,
     /// Early-stop patience, epochs (as `train --patience`).
-    #[arg(long, default_value_t = trav_net::TrainConfig::default().patience)]
+    #[arg(long, default_value_t = super::learn::OFFLINE_PATIENCE)]
     patience: usize,
     /// A `run` config (TOML) whose `[sim]` section sets the scene size and lidar columns
     /// (drift is always off: the labels must line up with the map).

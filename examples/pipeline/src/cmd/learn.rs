@@ -15,6 +15,15 @@ use trav_pipeline::data::{
     read_labelled_csv, read_labelled_csvs, score, score_with_log_loss, tile, tile_with_context,
 };
 
+/// Offline training's batch, cubes (`train`, `base-model`): measured against the paper's 64 on
+/// a 1-minute map (95 cubes: held-out MCC 0.03 → 0.51) and on the base model's six worlds
+/// (651 cubes: 0.26 → 0.48 on an untuned world, 0.80 → 0.77 on the default one),
+/// docs/measurements.md §14.
+pub const OFFLINE_BATCH_SIZE: usize = 8;
+/// Offline training's early-stop patience, epochs (the paper: 2), measured with
+/// [`OFFLINE_BATCH_SIZE`].
+pub const OFFLINE_PATIENCE: usize = 6;
+
 /// `train` warns below this many optimiser steps an epoch.
 const FEW_STEPS_PER_EPOCH: usize = 8;
 
@@ -47,16 +56,16 @@ pub struct TrainArgs {
     /// UNet levels.
     #[arg(long, default_value_t = 4)]
     levels: usize,
-    /// Cubes per mini-batch (the paper's 64). A small data set of a few dozen cubes trains in
-    /// one or two steps an epoch at 64: lower it there.
-    #[arg(long, default_value_t = TrainConfig::default().batch_size)]
+    /// Cubes per mini-batch (the paper: 64, which leaves a map of a few hundred cubes
+    /// under-trained; docs/measurements.md §14).
+    #[arg(long, default_value_t = OFFLINE_BATCH_SIZE)]
     batch_size: usize,
     /// Adam learning rate.
     #[arg(long, default_value_t = TrainConfig::default().lr)]
     lr: f64,
     /// Early stop when the epoch's training loss has not improved for this many epochs
-    /// (the paper's 2).
-    #[arg(long, default_value_t = TrainConfig::default().patience)]
+    /// (the paper: 2).
+    #[arg(long, default_value_t = OFFLINE_PATIENCE)]
     patience: usize,
     /// Seed of the weights' initialisation, the shuffling and the augmentation.
     #[arg(long, default_value_t = TrainConfig::default().seed)]
