@@ -113,6 +113,16 @@ impl TrainConfig {
     }
 }
 
+/// A loss term's weight must be finite and ≥ 0 (`field` names it in the error).
+fn check_loss_weight(field: &'static str, weight: f32) -> Result<()> {
+    crate::error::check(
+        weight.is_finite() && weight >= 0.0,
+        field,
+        weight,
+        "must be finite and >= 0",
+    )
+}
+
 /// The checks of [`TrainConfig::validate`], each field named under the prefix literals (none on
 /// its own, `"train."` inside an [`OnlineConfig`](crate::OnlineConfig)): a macro, so that every
 /// dotted name is a `&'static str` literal. Returns the first error from the enclosing function.
@@ -413,12 +423,7 @@ impl Trainer {
     /// [`TravNetError::InvalidConfig`] for a negative or non-finite `weight`;
     /// [`TravNetError::LearnerStopped`] after a failed step lost the network.
     pub fn anchor(&mut self, weight: f32) -> Result<()> {
-        crate::error::check(
-            weight.is_finite() && weight >= 0.0,
-            "anchor_weight",
-            weight,
-            "must be finite and >= 0",
-        )?;
+        check_loss_weight("anchor_weight", weight)?;
         let Some(net) = self.net.as_ref() else {
             return Err(TravNetError::LearnerStopped {
                 reason: "trainer lost its network after a failed step".into(),
@@ -445,12 +450,7 @@ impl Trainer {
     /// [`TravNetError::InvalidConfig`] for a negative or non-finite `weight`;
     /// [`TravNetError::FeatureWidth`] when the teacher reads another number of features.
     pub fn distill_from(&mut self, teacher: Option<TravModel>, weight: f32) -> Result<()> {
-        crate::error::check(
-            weight.is_finite() && weight >= 0.0,
-            "distill_weight",
-            weight,
-            "must be finite and >= 0",
-        )?;
+        check_loss_weight("distill_weight", weight)?;
         if let Some(t) = &teacher
             && t.config.in_features != self.net_config.in_features
         {
