@@ -282,18 +282,8 @@ impl OnlineConfig {
         )?;
         crate::unet::check_net_config!(&self.net, "net.");
         crate::train::check_train_config!(&self.train, "train.");
-        check(
-            self.base_anchor.is_finite() && self.base_anchor >= 0.0,
-            "base_anchor",
-            self.base_anchor,
-            "must be finite and >= 0",
-        )?;
-        check(
-            self.base_distill.is_finite() && self.base_distill >= 0.0,
-            "base_distill",
-            self.base_distill,
-            "must be finite and >= 0",
-        )?;
+        crate::train::check_loss_weight("base_anchor", self.base_anchor)?;
+        crate::train::check_loss_weight("base_distill", self.base_distill)?;
         check(
             self.selection_margin.is_finite() && self.selection_margin >= 0.0,
             "selection_margin",

@@ -114,7 +114,7 @@ impl TrainConfig {
 }
 
 /// A loss term's weight must be finite and ≥ 0 (`field` names it in the error).
-fn check_loss_weight(field: &'static str, weight: f32) -> Result<()> {
+pub(crate) fn check_loss_weight(field: &'static str, weight: f32) -> Result<()> {
     crate::error::check(
         weight.is_finite() && weight >= 0.0,
         field,
