@@ -306,23 +306,79 @@ impl TravModel {
             ));
         }
         let json = fs::read(&path).map_err(|e| bad(&path, format!("cannot read manifest: {e}")))?;
-        let m: Manifest = serde_json::from_slice(&json)
-            .map_err(|e| bad(&path, format!("corrupt manifest: {e}")))?;
+        let weights = dir.join(WEIGHTS);
+        let bytes =
+            fs::read(&weights).map_err(|e| bad(&weights, format!("cannot read weights: {e}")))?;
+        Self::decode(&json, bytes, &path, &weights, device)
+    }
+
+    /// Reads a checkpoint from the bytes of its two files, `checkpoint.json` (`manifest`) and
+    /// `weights.bpk` (`weights`), as [`TravModel::save`] writes them, onto `device`: for a
+    /// model embedded in a program (`include_bytes!`) or received over a network. `name`
+    /// stands for the checkpoint directory in errors.
+    ///
+    /// # Errors
+    /// [`TravNetError::Checkpoint`] (naming `name/checkpoint.json` or `name/weights.bpk`) for a
+    /// corrupt, truncated or incompatible checkpoint, exactly as [`TravModel::load`].
+    ///
+    /// # Examples
+    /// ```
+    /// use trav_net::{TravModel, TravNetConfig, default_cpu_device};
+    /// let device = default_cpu_device();
+    /// let names: Vec<String> = (0..4).map(|i| format!("f{i}")).collect();
+    /// let config = TravNetConfig::new().with_in_features(4).with_base_width(4);
+    /// let model = TravModel::untrained(config, names, &device)?;
+    /// let dir = std::env::temp_dir().join(format!("trav-net-doc-bytes-{}", std::process::id()));
+    /// model.save(&dir)?;
+    /// let manifest = std::fs::read(dir.join("checkpoint.json"))?;
+    /// let weights = std::fs::read(dir.join("weights.bpk"))?;
+    /// let same = TravModel::from_bytes(&manifest, weights.clone(), "doc model", &device)?;
+    /// assert_eq!(same.feature_names, model.feature_names);
+    /// // One byte short: refused, naming the file.
+    /// let err = TravModel::from_bytes(&manifest, weights[1..].to_vec(), "doc model", &device);
+    /// assert!(err.unwrap_err().to_string().contains("doc model/weights.bpk"));
+    /// # std::fs::remove_dir_all(&dir)?;
+    /// # Ok::<(), Box<dyn std::error::Error>>(())
+    /// ```
+    pub fn from_bytes(
+        manifest: &[u8],
+        weights: Vec<u8>,
+        name: impl AsRef<Path>,
+        device: &Device,
+    ) -> Result<Self> {
+        let name = name.as_ref();
+        Self::decode(
+            manifest,
+            weights,
+            &name.join(MANIFEST),
+            &name.join(WEIGHTS),
+            device,
+        )
+    }
+
+    /// The checks and the decoding of [`TravModel::load`] and [`TravModel::from_bytes`];
+    /// `path` and `weights` name the two files in errors.
+    fn decode(
+        json: &[u8],
+        bytes: Vec<u8>,
+        path: &Path,
+        weights: &Path,
+        device: &Device,
+    ) -> Result<Self> {
+        let m: Manifest = serde_json::from_slice(json)
+            .map_err(|e| bad(path, format!("corrupt manifest: {e}")))?;
         if m.version != CHECKPOINT_VERSION {
             return Err(bad(
-                &path,
+                path,
                 format!(
                     "unsupported version {} (expected {CHECKPOINT_VERSION})",
                     m.version
                 ),
             ));
         }
-        let weights = dir.join(WEIGHTS);
-        let bytes =
-            fs::read(&weights).map_err(|e| bad(&weights, format!("cannot read weights: {e}")))?;
         if bytes.len() as u64 != m.weights_len || fnv1a(&bytes) != m.weights_fnv1a {
             return Err(bad(
-                &weights,
+                weights,
                 "weights do not match the manifest's length and hash (corrupt or truncated)",
             ));
         }
@@ -331,17 +387,17 @@ impl TravModel {
             || m.scaler.std.len() != m.scaler.mean.len()
         {
             return Err(bad(
-                &path,
+                path,
                 "scaler, feature names and config disagree on the feature count",
             ));
         }
         // Every weight takes at least one byte of the weights file: a stored config asking for
         // more is refused before `try_init` allocates them (a corrupt width of 2^32 would
         // otherwise abort on allocation).
-        m.config.validate().map_err(|e| bad(&path, e.to_string()))?;
+        m.config.validate().map_err(|e| bad(path, e.to_string()))?;
         if m.config.weight_count_up_to(bytes.len()).is_none() {
             return Err(bad(
-                &path,
+                path,
                 format!(
                     "config (base_width {}, levels {}, convs_per_level {}, in_features {}) \
                      has more weights than the {}-byte weights file holds",
@@ -357,13 +413,14 @@ impl TravModel {
         let net = m
             .config
             .try_init(&device)
-            .map_err(|e| bad(&path, e.to_string()))?;
-        let weights_path = weights.clone();
+            .map_err(|e| bad(path, e.to_string()))?;
         let loaded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
-            net.try_load_file(&weights_path)
+            let record =
+                burn::store::ModuleRecord::from_bytes(burn::tensor::Bytes::from_bytes_vec(bytes))?;
+            net.try_load_record(record)
         }))
-        .map_err(|_| bad(&weights, "weights decoder panicked"))?
-        .map_err(|e| bad(&weights, format!("cannot decode weights: {e}")))?;
+        .map_err(|_| bad(weights, "weights decoder panicked"))?
+        .map_err(|e| bad(weights, format!("cannot decode weights: {e}")))?;
         TravModel::new(
             loaded,
             m.config,

@@ -76,6 +76,34 @@ fn checkpoint_round_trip_is_bit_exact_and_checks_features() {
         a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()),
         "bit-exact predictions"
     );
+    // The same checkpoint from its files' bytes (an embedded model) predicts the same bits.
+    let manifest = std::fs::read(path.join("checkpoint.json")).unwrap();
+    let weights = std::fs::read(path.join("weights.bpk")).unwrap();
+    let embedded = TravModel::from_bytes(&manifest, weights.clone(), "embedded", &device).unwrap();
+    assert_eq!(embedded.config, model.config);
+    assert_eq!(embedded.scaler, model.scaler);
+    let c = embedded.predict(&s.coords, &s.features).unwrap();
+    assert!(a.iter().zip(&c).all(|(x, y)| x.to_bits() == y.to_bits()));
+    let mut flipped = weights.clone();
+    let at = flipped.len() / 3;
+    flipped[at] ^= 0x01;
+    match TravModel::from_bytes(&manifest, flipped, "embedded", &device) {
+        Err(TravNetError::Checkpoint { path, .. }) => {
+            assert_eq!(path, std::path::Path::new("embedded/weights.bpk"))
+        }
+        other => panic!("a flipped weight byte: {:?}", other.map(|_| ())),
+    }
+    match TravModel::from_bytes(
+        &manifest[..manifest.len() / 2],
+        weights,
+        "embedded",
+        &device,
+    ) {
+        Err(TravNetError::Checkpoint { path, .. }) => {
+            assert_eq!(path, std::path::Path::new("embedded/checkpoint.json"))
+        }
+        other => panic!("half a manifest: {:?}", other.map(|_| ())),
+    }
 
     let other = vec!["indicator".to_string(), "other".to_string()];
     assert!(matches!(

@@ -198,8 +198,8 @@ pub struct RunConfig {
     /// The graph; its `cycle_period_s` is the cycle period δt.
     pub graph: OGraphConfig,
     /// The online learner; its `cycle_period_s` is the training budget of one cycle (wall
-    /// seconds); its strategy is always `--strategy`'s (default bm1-ca1 with `--base-model`,
-    /// else bm0-ca1).
+    /// seconds); its strategy is always `--strategy`'s (default bm1-ca1, from `--base-model`
+    /// or the built-in base model, or bm0-ca1 where that does not fit the configuration).
     pub online: OnlineConfig,
     /// Shape overrides of `online.net`.
     pub net: NetSetup,
@@ -467,6 +467,44 @@ mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
     use ograph::VoxelFilter;
+
+    /// The built-in base model must be rebuilt (`examples/pipeline/base-model/README.md`)
+    /// whenever the default features, online network or voxel size change: the default run
+    /// would otherwise start from a random model.
+    #[test]
+    fn the_builtin_base_model_fits_the_default_configuration() {
+        let config = RunConfig::default();
+        assert_eq!(crate::cmd::builtin_fits(&config), Ok(()));
+        let model = trav_pipeline::base::builtin(&trav_net::default_cpu_device()).unwrap();
+        let set = FeatureSet::parse(&config.features).unwrap();
+        assert_eq!(
+            model.feature_names,
+            trav_pipeline::data::feature_names(&set)
+        );
+        assert_eq!(trav_pipeline::base::feature_names(), model.feature_names);
+        // A feature set, a network or a voxel size of its own: each refused, named.
+        let mut other = config.clone();
+        other.features = "ohm".into();
+        assert!(
+            crate::cmd::builtin_fits(&other)
+                .unwrap_err()
+                .contains("features")
+        );
+        let mut other = config.clone();
+        other.net.levels = Some(3);
+        assert!(
+            crate::cmd::builtin_fits(&other)
+                .unwrap_err()
+                .contains("3 levels")
+        );
+        let mut other = config;
+        other.map.resolution = 0.2;
+        assert!(
+            crate::cmd::builtin_fits(&other)
+                .unwrap_err()
+                .contains("0.2 m")
+        );
+    }
 
     #[test]
     fn defaults_round_trip_through_toml_and_partial_files_keep_defaults() {

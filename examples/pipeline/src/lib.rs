@@ -12,8 +12,10 @@
 //! The modules below are the building blocks the binary composes: [`source`] (event streams
 //! from the simulator or a recording), [`recording`] (the recording format), [`ros`] (ROS 2
 //! bags in and out: MCAP, CDR, PointCloud2, tf), [`frontend`] (the
-//! mapping and self-labelling front end), [`data`] (tiling voxels into network samples).
+//! mapping and self-labelling front end), [`data`] (tiling voxels into network samples),
+//! [`base`] (the built-in base model a session starts from).
 
+pub mod base;
 pub mod data;
 pub mod durable;
 pub mod estimator;

@@ -160,6 +160,9 @@ pub struct Report {
     /// Scores of a randomly initialised, untrained model (the reference MCC must beat);
     /// `null` without a test set.
     pub random_model: Option<Metrics>,
+    /// The base model the learner started from (strategies bm1-*; `null` for a random start):
+    /// where it came from and its scores before any adaptation.
+    pub base_model: Option<BaseModelInfo>,
     /// Training cycles.
     pub cycles: Vec<CycleRow>,
     /// Graph cycles (every δt of data time).
@@ -186,6 +189,15 @@ pub struct Report {
     pub navigation: Option<crate::nav::Navigation>,
     /// What produced the report: version, command line, configuration, start, threads.
     pub provenance: Provenance,
+}
+
+/// `report.json` `base_model`.
+#[derive(Clone, Debug, Serialize)]
+pub struct BaseModelInfo {
+    /// `--base-model`'s directory, or `builtin` (the crate's built-in base model).
+    pub source: String,
+    /// Its held-out scores before the first training cycle (`null` without a test set).
+    pub scores: Option<Metrics>,
 }
 
 /// The memory figures of a run (`report.json` `memory`; per graph cycle in

@@ -66,8 +66,11 @@ use crate::frontend::{
 use crate::resume::{self, ResumeState};
 use crate::source::{Event, Source};
 
-/// Everything an [`OnlineSession`] needs. `Default` is the configuration the project measured
-/// best: every crate's `Default`, a randomly initialised network (`bm0-ca1`), no checkpoint.
+/// Everything an [`OnlineSession`] needs. `Default` is every crate's measured `Default`, a
+/// randomly initialised network (`bm0-ca1`) and no checkpoint. The binary's `run` starts from
+/// the built-in base model instead, which measured better on every world tried: set
+/// `online.strategy` to `bm1-ca1` ([`trav_net::Strategy::default`]) and pass
+/// [`crate::base::builtin`] to [`OnlineSession::new`].
 #[derive(Clone, Debug)]
 pub struct SessionConfig {
     /// The robot-centric local map.

@@ -616,9 +616,20 @@ fn bad_commands_are_one_line_exit_2() {
     let out = d.join("o");
     let o = out.to_str().unwrap();
     assert_fails_with(&["run", "--strategy", "bm2-ca0", "--out", o], "bm2-ca0");
+    // A bm1 strategy without --base-model starts from the built-in model, which does not
+    // fit a network of another width: refused before any work.
+    let tiny = write_tiny(d);
     assert_fails_with(
-        &["run", "--strategy", "bm1-ca0", "--out", o],
-        "--base-model",
+        &[
+            "run",
+            "--strategy",
+            "bm1-ca0",
+            "--config",
+            tiny.to_str().unwrap(),
+            "--out",
+            o,
+        ],
+        "the built-in base model does not fit this configuration (its network has base width 8",
     );
     assert_fails_with(
         &["run", "--recording", "/no/such/rec", "--out", o],
@@ -737,6 +748,62 @@ fn bad_commands_are_one_line_exit_2() {
         &["bench", "conv", "--case", "dense", "--n", "0"],
         "must be positive",
     );
+}
+
+#[test]
+fn the_default_start_is_the_builtin_base_model_where_it_fits() {
+    let _serial = online_lock();
+    let dir = tempfile::tempdir().unwrap();
+    // TINY without its narrower network (so the built-in model fits), and no training cycle:
+    // the final model is the one the run started from.
+    let fits = dir.path().join("fits.toml");
+    let text = TINY.split("[net]").next().unwrap();
+    std::fs::write(
+        &fits,
+        text.replace("min_samples = 2", "min_samples = 100000000"),
+    )
+    .unwrap();
+    let out = dir.path().join("builtin");
+    let o = bin()
+        .args(["run", "--minutes", "0.2", "--config"])
+        .arg(&fits)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = read_json(&out.join("report.json"));
+    assert_eq!(r["strategy"], "bm1-ca1");
+    assert_eq!(r["base_model"]["source"], "builtin");
+    assert_eq!(r["cycles"].as_array().unwrap().len(), 0);
+    // Scored before the run and, as the final model, after it: the same figures.
+    assert_eq!(r["base_model"]["scores"], r["final"]);
+    assert!(r["final"]["n"].as_u64().unwrap() > 0);
+    assert_ne!(r["final"]["confusion"], r["random_model"]["confusion"]);
+    let saved = read_json(&out.join("model/checkpoint.json"));
+    assert_eq!(saved["metadata"]["note"], "offline");
+    assert_eq!(saved["config"]["base_width"], 8);
+
+    // TINY's width-4 network: the built-in model does not fit, the start is random, and the
+    // run says why.
+    let tiny = write_tiny(dir.path());
+    let out = dir.path().join("random");
+    let o = bin()
+        .args(["run", "--minutes", "0.2", "--config"])
+        .arg(&tiny)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("note: the built-in base model does not fit this configuration (its network has base width 8, 4 levels"),
+        "{err}"
+    );
+    let r = read_json(&out.join("report.json"));
+    assert_eq!(r["strategy"], "bm0-ca1");
+    assert!(r["base_model"].is_null());
 }
 
 #[test]

@@ -27,7 +27,7 @@ pub struct BaseModelArgs {
     #[arg(long, default_value_t = 6)]
     worlds: usize,
     /// Minutes of operator-guided driving per world.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(long, default_value_t = 2.0)]
     minutes: f64,
     /// World family of the training worlds (`varied`: every sensor, terrain, vegetation and
     /// operator knob drawn per world; never `untuned`, the family held out for evaluation).
@@ -81,6 +81,8 @@ struct Provenance<'a> {
     worlds: &'a [World],
     features: String,
     base_width: usize,
+    /// The voxel size of the maps (m).
+    resolution_m: f64,
     train: TrainSummary,
 }
 
@@ -140,10 +142,10 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
             world_seed: config.sim.world_seed,
             minutes: a.minutes,
             labelled_voxels: mapped.voxels,
-            csv,
+            csv: PathBuf::from("data").join(format!("world_{i}.csv")),
         });
     }
-    let csvs: Vec<PathBuf> = worlds.iter().map(|w| w.csv.clone()).collect();
+    let csvs: Vec<PathBuf> = worlds.iter().map(|w| a.out.join(&w.csv)).collect();
     let model = a.out.join("model");
     let setup = TrainSetup {
         epochs: a.epochs,
@@ -164,6 +166,7 @@ pub fn cmd_base_model(a: &BaseModelArgs) -> Result<()> {
         worlds: &worlds,
         features: a.features.clone(),
         base_width: a.base_width,
+        resolution_m: resolution,
         train,
     };
     let path = a.out.join("base_model.json");

@@ -472,8 +472,9 @@ const ONLINE: Docs = &[
     ),
     (
         "strategy",
-        "BM × CA strategy; `run` always takes `--strategy`'s (default bm1-ca1 with \
-         `--base-model`, else bm0-ca1), `bench strategies` runs all four.",
+        "BM × CA strategy; `run` always takes `--strategy`'s (default bm1-ca1, from \
+         `--base-model` or the built-in base model, or bm0-ca1 where that does not fit the \
+         configuration), `bench strategies` runs all four.",
     ),
     (
         "ensemble_size",

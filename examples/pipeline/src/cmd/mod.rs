@@ -109,55 +109,104 @@ pub struct LearnerStart {
     /// Their names, in column order.
     pub names: Vec<String>,
     /// The base model (strategies bm1-*): the first member of `--base-model`'s ensemble (the
-    /// learner starts its K members from one base model).
+    /// learner starts its K members from one base model), or the built-in one.
     pub base: Option<TravModel>,
+    /// Where the base model came from: `--base-model`'s directory or
+    /// [`trav_pipeline::base::NAME`]; `None` for a random start.
+    pub base_source: Option<String>,
+    /// Why the default start is random although no strategy asked for it (the built-in base
+    /// model does not fit the configuration), for a note on stderr.
+    pub fallback: Option<String>,
 }
 
-/// Settles the learner's start in `config`: the strategy (`strategy`, else bm1-ca1 with a base
-/// model and bm0-ca1 without) and the network's input width (`features`), and loads the base
-/// model from `base_model` for those features.
+/// Whether a learner of `config` can start from the built-in base model
+/// ([`trav_pipeline::base::fits`]); `Err` says why not (bad `features` included).
+pub fn builtin_fits(config: &RunConfig) -> std::result::Result<(), String> {
+    let set = FeatureSet::parse(&config.features).map_err(|e| e.to_string())?;
+    let net = config.online_net().with_in_features(set.len());
+    trav_pipeline::base::fits(&feature_names(&set), &net, config.map.resolution)
+}
+
+/// Settles the learner's start in `config`: the strategy and the network's input width
+/// (`features`), and loads the base model for those features.
+///
+/// The strategy is `strategy`, else bm1-ca1. A bm1 strategy starts from `base_model`, else
+/// from the built-in base model ([`trav_pipeline::base`]); when neither `strategy` nor
+/// `base_model` is given and the built-in model does not fit the configuration (other
+/// features, network shape or voxel size), the start is bm0-ca1 and `fallback` says why.
 ///
 /// # Errors
-/// A bm1 strategy without a base model, bad `features`, or a base model that cannot be
-/// loaded for them (the error names `--base-model` and the configuration's features).
+/// Bad `features`; an explicit bm1 strategy the built-in model does not fit; a base model
+/// that cannot be loaded for the features (the error names `--base-model` and the
+/// configuration's features).
 pub fn learner_start(
     config: &mut RunConfig,
     strategy: Option<Strategy>,
     base_model: Option<&Path>,
     device: &Device,
 ) -> Result<LearnerStart> {
-    let strategy = strategy.unwrap_or(if base_model.is_some() {
-        Strategy::default()
-    } else {
-        Strategy {
-            init: InitSource::Random,
-            mode: CycleMode::Continue,
-        }
-    });
-    if strategy.init == InitSource::Base && base_model.is_none() {
-        bail!("--strategy {strategy}: needs --base-model DIR");
-    }
-    config.online.strategy = strategy;
     let set = FeatureSet::parse(&config.features)
         .with_context(|| format!("features `{}`", config.features))?;
     let names = feature_names(&set);
     config.online.net = config.online_net().with_in_features(set.len());
-    let base = match (base_model, strategy.init) {
-        (Some(dir), InitSource::Base) => Ensemble::load_for_features(dir, device, &names)
-            .with_context(|| {
-                format!(
-                    "--base-model {} (the features named by `features` in --config, now `{}`, \
-                     must be the model's feature set)",
-                    dir.display(),
-                    config.features
-                )
-            })?
-            .members
-            .into_iter()
-            .next(),
-        _ => None,
+    let random = Strategy {
+        init: InitSource::Random,
+        mode: CycleMode::Continue,
     };
-    Ok(LearnerStart { set, names, base })
+    let fits = builtin_fits(config);
+    let mut fallback = None;
+    let strategy = match (strategy, base_model) {
+        (Some(s), _) => s,
+        (None, Some(_)) => Strategy::default(),
+        (None, None) => match &fits {
+            Ok(()) => Strategy::default(),
+            Err(why) => {
+                fallback = Some(format!(
+                    "the built-in base model does not fit this configuration ({why}): \
+                     starting from a random model (bm0-ca1); --base-model DIR gives another"
+                ));
+                random
+            }
+        },
+    };
+    config.online.strategy = strategy;
+    let (base, base_source) = match (base_model, strategy.init) {
+        (_, InitSource::Random) => (None, None),
+        (Some(dir), InitSource::Base) => {
+            let model = Ensemble::load_for_features(dir, device, &names)
+                .with_context(|| {
+                    format!(
+                        "--base-model {} (the features named by `features` in --config, now \
+                         `{}`, must be the model's feature set)",
+                        dir.display(),
+                        config.features
+                    )
+                })?
+                .members
+                .into_iter()
+                .next();
+            (model, Some(dir.display().to_string()))
+        }
+        (None, InitSource::Base) => {
+            if let Err(why) = fits {
+                bail!(
+                    "--strategy {strategy}: the built-in base model does not fit this \
+                     configuration ({why}); give one with --base-model DIR"
+                );
+            }
+            (
+                Some(trav_pipeline::base::builtin(device)?),
+                Some(trav_pipeline::base::NAME.to_string()),
+            )
+        }
+    };
+    Ok(LearnerStart {
+        set,
+        names,
+        base,
+        base_source,
+        fallback,
+    })
 }
 
 /// Creates the output directory `out` (of `--out`) and returns the progress printer: a line

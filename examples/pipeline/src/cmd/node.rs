@@ -31,12 +31,14 @@ pub struct NodeArgs {
     /// The DDS domain (default: `ROS_DOMAIN_ID` when set, else `node.domain_id`).
     #[arg(long)]
     domain_id: Option<u16>,
-    /// A pre-trained model to start from (strategies bm1-*); the costmap is published from
+    /// A pre-trained model to start from (strategies bm1-*; without it they start from the
+    /// built-in base model); the costmap is published from
     /// the first cycle with data, not only after the first training cycle.
     #[arg(long)]
     base_model: Option<PathBuf>,
-    /// BM × CA strategy: bm0-ca0, bm0-ca1, bm1-ca0, bm1-ca1 (default bm1-ca1 with
-    /// --base-model, else bm0-ca1).
+    /// BM × CA strategy: bm0-ca0, bm0-ca1, bm1-ca0, bm1-ca1 (default bm1-ca1: from
+    /// --base-model, else from the built-in base model when it fits the configuration's
+    /// features, network and voxel size, else bm0-ca1).
     #[arg(long, value_parser = parse_strategy)]
     strategy: Option<Strategy>,
     /// Output directory: the graph and resume state after every graph cycle, the model after
@@ -79,10 +81,17 @@ pub fn run(a: &NodeArgs) -> Result<()> {
         super::check_input_dir(dir, "--base-model", "model directory")?;
     }
     let device = default_cpu_device();
-    let super::LearnerStart { names, base, .. } =
-        super::learner_start(&mut config, a.strategy, a.base_model.as_deref(), &device)?;
+    let super::LearnerStart {
+        names,
+        base,
+        fallback,
+        ..
+    } = super::learner_start(&mut config, a.strategy, a.base_model.as_deref(), &device)?;
     let strategy = config.online.strategy;
     let say = super::open_output(&a.out, a.quiet)?;
+    if let Some(why) = fallback {
+        say(&format!("note: {why}"));
+    }
 
     let boxes = config.node.robot.unwrap_or_default();
     let mut session_config = config.session(boxes)?;

@@ -37,8 +37,8 @@ use voxmap::{FeatureSet, VoxelKey};
 use crate::config::{RunConfig, SceneArg};
 use crate::nav::{NavReport, NavSetup, Navigation, navigate};
 use crate::report::{
-    CycleRow, MemorySummary, Metrics, Report, SceneMetrics, SourceErrors, TestInfo, html,
-    top_view_png, write_atomic,
+    BaseModelInfo, CycleRow, MemorySummary, Metrics, Report, SceneMetrics, SourceErrors, TestInfo,
+    html, top_view_png, write_atomic,
 };
 
 /// `run`.
@@ -72,11 +72,13 @@ pub struct RunArgs {
     /// and the robot's path (nav_msgs/msg/Path), docs/reference/bags.md.
     #[arg(long)]
     out_bag: Option<PathBuf>,
-    /// A pre-trained model to start from (strategies bm1-*).
+    /// A pre-trained model to start from (strategies bm1-*; without it they start from the
+    /// built-in base model).
     #[arg(long)]
     pub(crate) base_model: Option<PathBuf>,
-    /// BM × CA strategy: bm0-ca0, bm0-ca1, bm1-ca0, bm1-ca1 (default bm1-ca1 with
-    /// --base-model, else bm0-ca1).
+    /// BM × CA strategy: bm0-ca0, bm0-ca1, bm1-ca0, bm1-ca1 (default bm1-ca1: from
+    /// --base-model, else from the built-in base model when it fits the configuration's
+    /// features, network and voxel size, else bm0-ca1).
     #[arg(long, value_parser = parse_strategy)]
     pub(crate) strategy: Option<Strategy>,
     /// Held-out synthetic test scene preset (default: the training scene's).
@@ -115,7 +117,7 @@ pub struct RunArgs {
     /// Parameters (TOML; `trav-pipeline config` prints every key with its default and unit,
     /// docs/reference/config.md); missing keys keep the defaults.
     #[arg(long)]
-    config: Option<PathBuf>,
+    pub(crate) config: Option<PathBuf>,
     /// Where the network trains and predicts: `cpu`, or `wgpu` / `cuda` in a build with that
     /// feature (report.json's `device` says which ran).
     #[arg(long, value_enum, default_value_t = super::DeviceArg::Cpu)]
@@ -449,12 +451,20 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
     };
     // The configuration as run: strategy and network shape settled (and provenance with it).
     let (device, device_name) = super::open_device(a.device)?;
-    let super::LearnerStart { set, names, base } =
-        super::learner_start(&mut config, a.strategy, base_model.as_deref(), &device)?;
+    let super::LearnerStart {
+        set,
+        names,
+        base,
+        base_source,
+        fallback,
+    } = super::learner_start(&mut config, a.strategy, base_model.as_deref(), &device)?;
     let strategy = config.online.strategy;
     let provenance = provenance_start.with_config(&config);
     let quiet = a.quiet;
     let say = super::open_output(&a.out, quiet)?;
+    if let Some(why) = fallback {
+        say(&format!("note: {why}"));
+    }
 
     // The data source (opened first: a bad recording fails before any work).
     // Ground truth of the training data, when it has one: only to report how good the
@@ -528,6 +538,20 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         None
     } else {
         Some(score(&random, &test.samples, config.threshold)?)
+    };
+    let base_info = match (&base, base_source) {
+        (Some(b), Some(source)) => Some(BaseModelInfo {
+            source,
+            scores: if test.scenes.is_empty() {
+                None
+            } else {
+                let alone = Ensemble {
+                    members: vec![b.clone()],
+                };
+                Some(metrics(&score(&alone, &test.samples, config.threshold)?))
+            },
+        }),
+        _ => None,
     };
 
     // The session (front end and background learner) and the evaluator, which scores every
@@ -748,6 +772,7 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
         features: names,
         test: test.info,
         random_model: random_scores.as_ref().map(metrics),
+        base_model: base_info,
         cycles: rows,
         memory: MemorySummary::at_end(&summary.graph, &graph_cycles),
         graph_cycles,

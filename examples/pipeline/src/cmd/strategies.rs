@@ -17,8 +17,8 @@ pub struct StrategiesArgs {
     /// Training seeds, comma-separated (each seed's data is the same for every strategy).
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     seeds: Vec<u64>,
-    /// The run's flags (scene, minutes, world, test set, config, …); `--base-model` is needed
-    /// for bm1-*, `--out` is the root of the runs (`OUT/seed-S/bmX-caY/`) and of
+    /// The run's flags (scene, minutes, world, test set, config, …); bm1-* start from
+    /// `--base-model`, else from the built-in base model; `--out` is the root of the runs (`OUT/seed-S/bmX-caY/`) and of
     /// `OUT/strategies.json`.
     #[command(flatten)]
     run: RunArgs,
@@ -77,7 +77,14 @@ pub fn cmd_strategies(a: &StrategiesArgs) -> Result<()> {
         bail!("--seeds: give at least one seed");
     }
     if a.run.base_model.is_none() {
-        bail!("--base-model DIR: needed for the bm1-* strategies");
+        // Before any run: bm1-* would fail after the bm0 runs.
+        let config = crate::config::RunConfig::load(a.run.config.as_deref())?;
+        if let Err(why) = super::builtin_fits(&config) {
+            bail!(
+                "the built-in base model does not fit this configuration ({why}); the bm1-* \
+                 strategies need one: give it with --base-model DIR"
+            );
+        }
     }
     if a.run.strategy.is_some() || a.run.resume {
         bail!("--strategy / --resume: bench strategies runs every strategy from the start");
