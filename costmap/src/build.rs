@@ -54,6 +54,8 @@ pub struct CostmapBuilder {
     sat_prob: Vec<f64>,
     sat_height: Vec<f64>,
     pending: Vec<(usize, f32, f32)>,
+    /// One column's per-level mean p(TR), for `column_lowest`.
+    levels: Vec<f64>,
     /// Cells close enough to an observed cell to become virtual (empty: every cell).
     reachable: Vec<bool>,
 }
@@ -97,6 +99,7 @@ impl CostmapBuilder {
             sat_prob: Vec::new(),
             sat_height: Vec::new(),
             pending: Vec::new(),
+            levels: Vec::new(),
             reachable: Vec::new(),
         })
     }
@@ -263,6 +266,7 @@ impl CostmapBuilder {
             }
             let mut sum = 0.0f64;
             let mut voxels = 0usize;
+            self.levels.clear();
             let mut i = 0;
             while i < column.len() && voxels < n {
                 let z = column[i].0;
@@ -277,8 +281,18 @@ impl CostmapBuilder {
                     group_len += 1;
                     i += 1;
                 }
-                sum += group_sum / group_len as f64;
+                let level = group_sum / group_len as f64;
+                sum += level;
                 voxels += 1;
+                if self.config.column_lowest > 0 {
+                    self.levels.push(level);
+                }
+            }
+            let k = self.config.column_lowest;
+            if k > 0 && k < voxels {
+                self.levels.sort_unstable_by(f64::total_cmp);
+                sum = self.levels[..k].iter().sum();
+                voxels = k;
             }
             map.state[cell] = CellState::Observed;
             map.mean_prob[cell] = (sum / voxels as f64) as f32;

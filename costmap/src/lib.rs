@@ -12,8 +12,8 @@ mod world;
 
 pub use build::CostmapBuilder;
 pub use config::{
-    ColumnMean, CostmapConfig, DEFAULT_VIRTUAL_EXTRA_COST, DEFAULT_VIRTUAL_MAX_DISTANCE_M,
-    ExportConfig, InflationConfig, MAX_CELLS, PgmMode, SlopeConfig,
+    ColumnMean, CostmapConfig, DEFAULT_COLUMN_LOWEST, DEFAULT_VIRTUAL_EXTRA_COST,
+    DEFAULT_VIRTUAL_MAX_DISTANCE_M, ExportConfig, InflationConfig, MAX_CELLS, PgmMode, SlopeConfig,
 };
 pub use costmap::{
     Cell, CellState, Costmap, NAV2_FREE, NAV2_INSCRIBED, NAV2_LETHAL, NAV2_MAX_SCALED,

@@ -191,6 +191,7 @@ fn costmap_paper_is_the_papers_values() {
         (10.0, 6.0, 1.0)
     );
     assert!(c.inflation.is_none() && c.max_slope.is_none());
+    assert_eq!(c.column_lowest, 0);
 }
 
 #[test]
@@ -200,10 +201,13 @@ fn default_costmap_keeps_virtual_cells_near_what_was_seen() {
     assert!(bound > 0.0 && bound < 5.0, "{bound}");
     // Measured: an extra cost on virtual cells loses goals, so it stays the paper's 0.
     assert_eq!(d.virtual_extra_cost, 0.0);
+    // Measured on navigation: a cell's p̄ from its column's 3 least traversable voxels.
+    assert_eq!(d.column_lowest, 3);
     // Everything else is the paper's.
     let paper = costmap::CostmapConfig {
         virtual_max_distance_m: d.virtual_max_distance_m,
         virtual_extra_cost: d.virtual_extra_cost,
+        column_lowest: d.column_lowest,
         ..costmap::CostmapConfig::paper()
     };
     assert_eq!(paper, d);

@@ -270,15 +270,18 @@ fn paper_and_default_configs() {
     assert_eq!(paper.virtual_extra_cost, 0.0);
     assert_eq!(paper.virtual_max_distance_m, None);
     assert!(paper.validate().is_ok());
-    // The default differs from the paper in the virtual-cell distance only (its extra cost is
-    // the paper's 0: measured on navigation).
+    // The default differs from the paper in the virtual-cell distance and the column's lowest
+    // voxels only (its extra cost is the paper's 0: measured on navigation).
     let config = CostmapConfig::default();
     assert_eq!(config.virtual_max_distance_m, Some(1.0));
     assert_eq!(config.virtual_extra_cost, 0.0);
+    assert_eq!(config.column_lowest, 3);
+    assert_eq!(paper.column_lowest, 0);
     assert_eq!(
         CostmapConfig {
             virtual_max_distance_m: None,
             virtual_extra_cost: 0.0,
+            column_lowest: 0,
             ..config.clone()
         },
         paper

@@ -96,7 +96,11 @@ fn p_of(z: i32) -> f32 {
 
 #[test]
 fn mean_over_the_first_n_voxels() {
-    let config = CostmapConfig::default();
+    // The paper's mean of all N (the default takes the 3 lowest: tested below).
+    let config = CostmapConfig {
+        column_lowest: 0,
+        ..CostmapConfig::default()
+    };
     // A full column from key z −3 up to 15; the window reaches key z 9.
     let mut voxels: Vec<TeVoxel> = (-3..=15)
         .rev()
@@ -123,6 +127,7 @@ fn sparse_columns_and_duplicates() {
 
     let mut config = CostmapConfig {
         n_column: 3,
+        column_lowest: 0,
         ..CostmapConfig::default()
     };
     let map = build(&voxels, Point3::origin(), &config);
@@ -144,6 +149,51 @@ fn sparse_columns_and_duplicates() {
     let map = build(&voxels, Point3::origin(), &config);
     let span = (f64::from(p_of(-3)) + p0) / 2.0;
     assert!((f64::from(map.cell(c, r).mean_prob) - span).abs() < 1e-6);
+}
+
+#[test]
+fn the_lowest_k_of_a_column_decide_for_a_log_in_grass() {
+    // One column: ground at key z −3 (p 0.9), a log at z −2 … 0 (p 0.1, 0.15, 0.2), grass above
+    // at z 1 … 6 (p 0.95). The paper's mean of the first N = 10 is above λ = 0.3; the mean of
+    // the 3 lowest is the log's.
+    let key = |z| VoxelKey::new(5, 5, z);
+    let mut voxels = vec![TeVoxel::new(key(-3), 0.9)];
+    voxels.extend(
+        [0.1, 0.15, 0.2]
+            .iter()
+            .zip(-2..)
+            .map(|(&p, z)| TeVoxel::new(key(z), p)),
+    );
+    voxels.extend((1..=6).map(|z| TeVoxel::new(key(z), 0.95)));
+    let ps: Vec<f64> = voxels.iter().map(|v| f64::from(v.prob)).collect();
+    let mean = ps.iter().sum::<f64>() / ps.len() as f64;
+    assert!(mean > 0.3);
+    let mut config = CostmapConfig {
+        column_lowest: 0,
+        ..CostmapConfig::default()
+    };
+    let cell = |map: &Costmap| {
+        let (c, r) = map.cell_of_key(&key(-3)).unwrap();
+        map.cell(c, r)
+    };
+    let map = build(&voxels, Point3::origin(), &config);
+    assert!((f64::from(cell(&map).mean_prob) - mean).abs() < 1e-6);
+    assert!(cell(&map).cost.is_finite());
+    config.column_lowest = 3;
+    let map = build(&voxels, Point3::origin(), &config);
+    assert!((f64::from(cell(&map).mean_prob) - 0.15).abs() < 1e-6);
+    assert!(cell(&map).cost.is_infinite(), "lethal: below λ");
+    // One misjudged voxel in a column of grass moves the lowest-3 mean by a third of its error.
+    let mut grass: Vec<TeVoxel> = (-3..=6).map(|z| TeVoxel::new(key(z), 0.9)).collect();
+    grass[4].prob = 0.0;
+    let map = build(&grass, Point3::origin(), &config);
+    assert!((f64::from(cell(&map).mean_prob) - 0.6).abs() < 1e-6);
+    // A column of k or fewer voxels averages them all.
+    config.column_lowest = 20;
+    let map = build(&voxels, Point3::origin(), &config);
+    assert!((f64::from(cell(&map).mean_prob) - mean).abs() < 1e-6);
+    // The default is k = 3.
+    assert_eq!(CostmapConfig::default().column_lowest, 3);
 }
 
 #[test]

@@ -843,6 +843,11 @@ const COSTMAP: Docs = &[
          above the support voxel) or `height_span` (those among the N slots above it).",
     ),
     (
+        "column_lowest",
+        "k: p̄ is the mean of the k lowest p(TR) of those N (a log in grass decides its \
+         cell); 0: the mean of all N (the paper), count.",
+    ),
+    (
         "kernel_size",
         "K: side of the virtual-cell mean kernel, cells (odd).",
     ),
