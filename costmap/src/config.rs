@@ -191,7 +191,8 @@ pub const DEFAULT_VIRTUAL_EXTRA_COST: f32 = 0.0;
 /// Default [`CostmapConfig::column_lowest`]: a cell's p̄ is the mean of the 3 lowest p(TR) of
 /// its column's N voxels. With the default run's model, 63 goals of `trav-pipeline bench nav`
 /// on 9 held-out scenes: 59 reached and 0.41 collisions a goal (19 on fallen logs), against 57
-/// and 0.87 (34 on logs) with the paper's mean of all N.
+/// and 0.87 (34 on logs) with the paper's mean of all N (k = 2: 58 and 0.54; k = 5: 58 and
+/// 0.60).
 pub const DEFAULT_COLUMN_LOWEST: usize = 3;
 
 /// (De)serialises `Option<f64>` so that a config file can say "no limit": `null` (JSON) or

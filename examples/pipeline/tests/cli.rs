@@ -763,16 +763,21 @@ fn the_default_start_is_the_builtin_base_model_where_it_fits() {
         text.replace("min_samples = 2", "min_samples = 100000000"),
     )
     .unwrap();
-    let out = dir.path().join("builtin");
-    let o = bin()
-        .args(["run", "--minutes", "0.2", "--config"])
-        .arg(&fits)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r = read_json(&out.join("report.json"));
+    // 0.2 minutes with `config` into `dir/name`: the report and stderr.
+    let run = |config: &std::path::Path, name: &str| {
+        let out = dir.path().join(name);
+        let o = bin()
+            .args(["run", "--minutes", "0.2", "--config"])
+            .arg(config)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr).into_owned();
+        assert!(o.status.success(), "{err}");
+        (read_json(&out.join("report.json")), err, out)
+    };
+    let (r, _, out) = run(&fits, "builtin");
     assert_eq!(r["strategy"], "bm1-ca1");
     assert_eq!(r["base_model"]["source"], "builtin");
     assert_eq!(r["cycles"].as_array().unwrap().len(), 0);
@@ -787,21 +792,11 @@ fn the_default_start_is_the_builtin_base_model_where_it_fits() {
     // TINY's width-4 network: the built-in model does not fit, the start is random, and the
     // run says why.
     let tiny = write_tiny(dir.path());
-    let out = dir.path().join("random");
-    let o = bin()
-        .args(["run", "--minutes", "0.2", "--config"])
-        .arg(&tiny)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let (r, err, _) = run(&tiny, "random");
     assert!(
         err.contains("note: the built-in base model does not fit this configuration (its network has base width 8, 4 levels"),
         "{err}"
     );
-    let r = read_json(&out.join("report.json"));
     assert_eq!(r["strategy"], "bm0-ca1");
     assert!(r["base_model"].is_null());
 }
