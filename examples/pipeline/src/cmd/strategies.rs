@@ -18,8 +18,8 @@ pub struct StrategiesArgs {
     #[arg(long, value_delimiter = ',', default_value = "0,1,2")]
     seeds: Vec<u64>,
     /// The run's flags (scene, minutes, world, test set, config, …); bm1-* start from
-    /// `--base-model`, else from the built-in base model; `--out` is the root of the runs (`OUT/seed-S/bmX-caY/`) and of
-    /// `OUT/strategies.json`.
+    /// `--base-model`, else from the built-in base model; `--out` is the root of the runs
+    /// (`OUT/seed-S/bmX-caY/`) and of `OUT/strategies.json`.
     #[command(flatten)]
     run: RunArgs,
 }
