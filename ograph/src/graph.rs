@@ -1157,6 +1157,78 @@ impl OGraph {
         Ok(report)
     }
 
+    /// A streamed load's growth step: grows NTR from the seeds in the resident `columns`
+    /// (the union over seeds does not depend on their order, so growing strip by strip gives
+    /// [`grow_ntr`](Self::grow_ntr)'s set when every column within the reach of a seed is
+    /// resident at its turn).
+    #[cfg(feature = "persistence")]
+    pub(crate) fn grow_from_columns(&mut self, columns: &[[i32; 2]]) {
+        if self.growth_reach_voxels() == 0 {
+            return;
+        }
+        let mut seeds: Vec<VoxelKey> = Vec::new();
+        for c in columns {
+            if let Some(col) = self.columns.get(c) {
+                seeds.extend(
+                    col.iter()
+                        .filter(|(_, v)| self.is_growth_seed(v))
+                        .map(|(z, _)| VoxelKey::new(c[0], c[1], *z)),
+                );
+            }
+        }
+        seeds.sort_unstable();
+        let mut grown = std::mem::take(&mut self.grown);
+        self.grow_from(&seeds, &mut grown);
+        self.grown = grown;
+    }
+
+    /// NTR growth's reach in strips of tiles (a tile column, [`TILE`](crate::TILE) voxel
+    /// columns wide in x): growth from a seed reads no column more than this many strips
+    /// away from the seed's.
+    #[cfg(feature = "persistence")]
+    pub(crate) fn growth_reach_strips(&self) -> i32 {
+        (self.growth_reach_voxels() + crate::spill::TILE - 1) / crate::spill::TILE
+    }
+
+    /// A streamed load's eviction step: with more bytes in memory than the budget, evicts
+    /// resident tiles whose strip (tile x) is at most `last_strip`, in tile order, down to
+    /// three quarters of the budget (as [`evict_to_budget`](Self::evict_to_budget)).
+    #[cfg(feature = "persistence")]
+    pub(crate) fn evict_strips_through(&mut self, last_strip: i32) -> Result<()> {
+        let Some(budget) = self.memory_budget() else {
+            return Ok(());
+        };
+        let mut bytes = self.memory().bytes;
+        if bytes <= budget {
+            return Ok(());
+        }
+        let target = budget / 4 * 3;
+        let slot = std::mem::size_of::<[i32; 2]>() + std::mem::size_of::<Column>() + 1;
+        let mut tiles: std::collections::BTreeMap<[i32; 2], usize> = Default::default();
+        for (c, col) in &self.columns {
+            let t = tile_of(*c);
+            if t[0] <= last_strip {
+                *tiles.entry(t).or_default() += Self::column_bytes(col) + slot;
+            }
+        }
+        let mut report = EvictionReport::default();
+        let mut result = Ok(());
+        for (tile, tile_bytes) in tiles {
+            if bytes <= target {
+                break;
+            }
+            if let Err(e) = self.evict_tile(tile, &mut report) {
+                result = Err(e);
+                break;
+            }
+            bytes = bytes.saturating_sub(tile_bytes);
+        }
+        if report.evicted_tiles > 0 {
+            self.columns.shrink_to_fit();
+        }
+        result
+    }
+
     /// Drops one resident tile from memory, writing its record unless the spill file holds a
     /// current one.
     #[cfg(feature = "persistence")]

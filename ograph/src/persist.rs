@@ -1,7 +1,7 @@
 //! Saving and loading the whole graph: versioned, checksummed, written atomically.
 
 use std::collections::BTreeMap;
-use std::io::{Seek, SeekFrom, Write};
+use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use rustc_hash::FxHashMap;
@@ -10,6 +10,7 @@ use serde::{Deserialize, Serialize};
 use crate::config::OGraphConfig;
 use crate::error::{OGraphError, Result};
 use crate::graph::{Column, Node, NodeId, OGraph};
+use crate::spill::MemoryBudget;
 
 /// File magic of saved graphs.
 const MAGIC: &[u8; 8] = b"OGRAPH\0\x01";
@@ -105,22 +106,7 @@ impl OGraph {
             path: path.to_path_buf(),
             message,
         };
-        if bytes.len() < HEADER_LEN || &bytes[..8] != MAGIC {
-            return Err(corrupt("missing ograph header".into()));
-        }
-        let mut b4 = [0u8; 4];
-        let mut b8 = [0u8; 8];
-        b4.copy_from_slice(&bytes[8..12]);
-        let version = u32::from_le_bytes(b4);
-        if version != FORMAT_VERSION {
-            return Err(corrupt(format!(
-                "format version {version}, this build reads {FORMAT_VERSION}"
-            )));
-        }
-        b8.copy_from_slice(&bytes[12..20]);
-        let len = u64::from_le_bytes(b8);
-        b4.copy_from_slice(&bytes[20..24]);
-        let crc = u32::from_le_bytes(b4);
+        let (len, crc) = parse_header(bytes, path)?;
         let payload = &bytes[HEADER_LEN..];
         if payload.len() as u64 != len {
             return Err(corrupt(format!(
@@ -137,23 +123,7 @@ impl OGraph {
         if used != payload.len() {
             return Err(corrupt(format!("{} trailing bytes", payload.len() - used)));
         }
-        file.config
-            .validate()
-            .map_err(|e| corrupt(format!("invalid config: {e}")))?;
-        for (i, n) in file.nodes.iter().enumerate() {
-            if n.id as usize != i || !n.position.iter().all(|v| v.is_finite()) {
-                return Err(corrupt(format!("node {i} is inconsistent")));
-            }
-        }
-        let n_nodes = file.nodes.len();
-        if file
-            .edges
-            .iter()
-            .any(|&(a, b)| a as usize >= n_nodes || b as usize >= n_nodes)
-            || file.last_node.is_some_and(|n| n as usize >= n_nodes)
-        {
-            return Err(corrupt("an edge names a missing node".into()));
-        }
+        check_parts(&file.config, &file.nodes, &file.edges, file.last_node, path)?;
         let mut columns = FxHashMap::default();
         for (k, col) in file.columns {
             if col.windows(2).any(|w| w[0].0 >= w[1].0) {
@@ -327,4 +297,212 @@ impl OGraph {
         })?;
         Self::from_bytes(&bytes, path)
     }
+
+    /// Loads a graph saved by [`save`](Self::save) under a memory budget: the file is read
+    /// as a stream (its checksum first, then the columns one by one), and the tiles of
+    /// columns already loaded go to the spill file as soon as the budget is exceeded, so a
+    /// graph far larger than the budget loads in about the budget plus a few strips of tiles
+    /// (those NTR growth still reads). The graph is the one [`load`](Self::load) gives, with
+    /// `budget` set ([`set_memory_budget`](Self::set_memory_budget)) and held
+    /// ([`evict_to_budget`](Self::evict_to_budget) done); `None` is [`load`](Self::load).
+    ///
+    /// # Errors
+    /// As [`load`](Self::load), and [`OGraphError::CorruptFile`] for columns out of key order
+    /// ([`save`](Self::save) writes them sorted); [`OGraphError::InvalidConfig`] for a budget
+    /// of 0 bytes, [`OGraphError::Io`] if the spill file cannot be created or written.
+    pub fn load_within(path: &Path, budget: Option<&MemoryBudget>) -> Result<Self> {
+        let Some(budget) = budget else {
+            return Self::load(path);
+        };
+        let io = |source| OGraphError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let corrupt = |message: String| OGraphError::CorruptFile {
+            path: path.to_path_buf(),
+            message,
+        };
+        let mut file = std::fs::File::open(path).map_err(io)?;
+        let size = file.metadata().map_err(io)?.len();
+        let mut header = vec![0u8; usize::try_from(size).map_or(HEADER_LEN, |s| s.min(HEADER_LEN))];
+        file.read_exact(&mut header).map_err(io)?;
+        let (len, crc) = parse_header(&header, path)?;
+        let payload_len = size - HEADER_LEN as u64;
+        if payload_len != len {
+            return Err(corrupt(format!(
+                "truncated: {payload_len} payload bytes, header says {len}"
+            )));
+        }
+        // The checksum before any content is trusted, in a first pass.
+        let mut hasher = crc32fast::Hasher::new();
+        let mut chunk = vec![0u8; 1 << 20];
+        loop {
+            let n = file.read(&mut chunk).map_err(io)?;
+            if n == 0 {
+                break;
+            }
+            hasher.update(&chunk[..n]);
+        }
+        drop(chunk);
+        if hasher.finalize() != crc {
+            return Err(corrupt("checksum mismatch".into()));
+        }
+        file.seek(SeekFrom::Start(HEADER_LEN as u64)).map_err(io)?;
+        let mut r = CountingReader {
+            inner: std::io::BufReader::with_capacity(1 << 16, file),
+            read: 0,
+        };
+        // The fields of `GraphFile` in order, as `write_payload` writes them.
+        let config: OGraphConfig = decode_piece(&mut r, path, "the configuration")?;
+        let nodes: Vec<Node> = decode_piece(&mut r, path, "the nodes")?;
+        let edges: Vec<(NodeId, NodeId)> = decode_piece(&mut r, path, "the edges")?;
+        check_parts(&config, &nodes, &edges, None, path)?;
+        let mut g = OGraph::from_parts(config, nodes, edges, FxHashMap::default(), 0, None, None)?;
+        g.set_memory_budget(Some(budget.clone()))?;
+        let reach = g.growth_reach_strips();
+        let columns: u64 = decode_piece(&mut r, path, "the column count")?;
+        // Strips (tile x) loaded whose seeds have not grown yet, with their columns.
+        let mut pending: BTreeMap<i32, Vec<[i32; 2]>> = BTreeMap::new();
+        let mut previous: Option<[i32; 2]> = None;
+        for i in 0..columns {
+            let (key, column): ([i32; 2], Column) =
+                decode_piece(&mut r, path, &format!("column {i} of {columns}"))?;
+            if previous.is_some_and(|p| p >= key) {
+                return Err(corrupt(format!(
+                    "column {key:?} is out of key order (or appears twice)"
+                )));
+            }
+            if column.windows(2).any(|w| w[0].0 >= w[1].0) {
+                return Err(corrupt(format!("column {key:?} is not sorted")));
+            }
+            previous = Some(key);
+            let strip = crate::spill::tile_of(key)[0];
+            if pending.last_key_value().is_some_and(|(&s, _)| s < strip) {
+                // Every strip before `strip` is complete: grow the seeds whose reach lies in
+                // complete strips, then evict what no later seed reads.
+                grow_and_evict(&mut g, &mut pending, strip - 1 - reach, reach)?;
+            }
+            pending.entry(strip).or_default().push(key);
+            g.voxel_count += column.len();
+            g.columns.insert(key, column);
+        }
+        grow_and_evict(&mut g, &mut pending, i32::MAX, reach)?;
+        g.cycle = decode_piece(&mut r, path, "the cycle")?;
+        g.last_node = decode_piece(&mut r, path, "the last node")?;
+        g.last_time = decode_piece(&mut r, path, "the last time")?;
+        if r.read != len {
+            return Err(corrupt(format!("{} trailing bytes", len - r.read)));
+        }
+        if g.last_node.is_some_and(|n| n as usize >= g.nodes.len()) {
+            return Err(corrupt("an edge names a missing node".into()));
+        }
+        g.evict_to_budget()?;
+        Ok(g)
+    }
+}
+
+/// Grows NTR from the seeds of the pending strips up to `through` (their reach is loaded),
+/// then evicts within the strips no later seed reads (`reach` strips before the first still
+/// pending).
+fn grow_and_evict(
+    g: &mut OGraph,
+    pending: &mut BTreeMap<i32, Vec<[i32; 2]>>,
+    through: i32,
+    reach: i32,
+) -> Result<()> {
+    while let Some(entry) = pending.first_entry() {
+        if *entry.key() > through {
+            break;
+        }
+        let columns = entry.remove();
+        g.grow_from_columns(&columns);
+    }
+    let Some(&first) = pending.keys().next() else {
+        return g.evict_strips_through(i32::MAX);
+    };
+    g.evict_strips_through(first.saturating_sub(reach).saturating_sub(1))
+}
+
+/// A reader that counts the bytes read through it.
+struct CountingReader<R> {
+    inner: R,
+    read: u64,
+}
+
+impl<R: Read> Read for CountingReader<R> {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        let n = self.inner.read(buf)?;
+        self.read += n as u64;
+        Ok(n)
+    }
+}
+
+/// Decodes one piece of a streamed payload; `what` names it in the error.
+fn decode_piece<T: serde::de::DeserializeOwned>(
+    r: &mut impl Read,
+    path: &Path,
+    what: &str,
+) -> Result<T> {
+    bincode::serde::decode_from_std_read(r, bincode::config::standard()).map_err(|e| {
+        OGraphError::CorruptFile {
+            path: path.to_path_buf(),
+            message: format!("decoding {what} failed: {e}"),
+        }
+    })
+}
+
+/// Checks the magic and version of a file's header (`bytes` starts with it); returns the
+/// payload length and CRC-32 it gives.
+fn parse_header(bytes: &[u8], path: &Path) -> Result<(u64, u32)> {
+    let corrupt = |message: String| OGraphError::CorruptFile {
+        path: path.to_path_buf(),
+        message,
+    };
+    if bytes.len() < HEADER_LEN || &bytes[..8] != MAGIC {
+        return Err(corrupt("missing ograph header".into()));
+    }
+    let mut b4 = [0u8; 4];
+    let mut b8 = [0u8; 8];
+    b4.copy_from_slice(&bytes[8..12]);
+    let version = u32::from_le_bytes(b4);
+    if version != FORMAT_VERSION {
+        return Err(corrupt(format!(
+            "format version {version}, this build reads {FORMAT_VERSION}"
+        )));
+    }
+    b8.copy_from_slice(&bytes[12..20]);
+    let len = u64::from_le_bytes(b8);
+    b4.copy_from_slice(&bytes[20..24]);
+    Ok((len, u32::from_le_bytes(b4)))
+}
+
+/// Checks what a file's config, nodes, edges and newest node say of each other.
+fn check_parts(
+    config: &OGraphConfig,
+    nodes: &[Node],
+    edges: &[(NodeId, NodeId)],
+    last_node: Option<NodeId>,
+    path: &Path,
+) -> Result<()> {
+    let corrupt = |message: String| OGraphError::CorruptFile {
+        path: path.to_path_buf(),
+        message,
+    };
+    config
+        .validate()
+        .map_err(|e| corrupt(format!("invalid config: {e}")))?;
+    for (i, n) in nodes.iter().enumerate() {
+        if n.id as usize != i || !n.position.iter().all(|v| v.is_finite()) {
+            return Err(corrupt(format!("node {i} is inconsistent")));
+        }
+    }
+    let n_nodes = nodes.len();
+    if edges
+        .iter()
+        .any(|&(a, b)| a as usize >= n_nodes || b as usize >= n_nodes)
+        || last_node.is_some_and(|n| n as usize >= n_nodes)
+    {
+        return Err(corrupt("an edge names a missing node".into()));
+    }
+    Ok(())
 }

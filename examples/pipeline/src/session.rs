@@ -468,7 +468,7 @@ impl OnlineSession {
         if !graph_path.exists() {
             bail!("{}: no graph to resume", graph_path.display());
         }
-        let graph = OGraph::load(&graph_path)
+        let graph = OGraph::load_within(&graph_path, config.graph_memory_budget.as_ref())
             .with_context(|| format!("resume {}", graph_path.display()))?;
         let model_dir = dir.join("model");
         // A model save killed between its renames leaves the previous model aside: put it back.
@@ -549,15 +549,22 @@ impl OnlineSession {
         }
         self.skip = graph.last_time().map(|t| (t, u64::MAX));
         graph.set_sample_filter(self.config.graph.sample_filter);
-        graph
-            .set_ntr_growth(
-                self.config.graph.ntr_growth_m,
-                self.config.graph.ntr_growth_max_permeability,
-            )
-            .context("graph.ntr_growth_m")?;
-        graph
-            .set_collision_ntr_max_permeability(self.config.graph.collision_ntr_max_permeability)
-            .context("graph.collision_ntr_max_permeability")?;
+        // Growth is recomputed over the whole graph (every evicted tile read back) only where
+        // this session's settings differ from the graph's.
+        let (want, have) = (&self.config.graph, graph.config());
+        if (want.ntr_growth_m, want.ntr_growth_max_permeability)
+            != (have.ntr_growth_m, have.ntr_growth_max_permeability)
+        {
+            graph
+                .set_ntr_growth(want.ntr_growth_m, want.ntr_growth_max_permeability)
+                .context("graph.ntr_growth_m")?;
+        }
+        let want = self.config.graph.collision_ntr_max_permeability;
+        if want != graph.config().collision_ntr_max_permeability {
+            graph
+                .set_collision_ntr_max_permeability(want)
+                .context("graph.collision_ntr_max_permeability")?;
+        }
         graph
             .set_memory_budget(self.config.graph_memory_budget.clone())
             .context("graph memory budget")?;

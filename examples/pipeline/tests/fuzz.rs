@@ -875,6 +875,11 @@ fn fuzz_ograph_file() {
     small_graph().save(&saved).unwrap();
     let input = dir.path().join("input.og");
     let path = input.clone();
+    // The streamed load too, under a budget small enough that it evicts as it goes.
+    let budget = ograph::MemoryBudget {
+        bytes: 4096,
+        spill_dir: dir.path().join("spill"),
+    };
     Target {
         name: "ograph",
         seeds: vec![std::fs::read(&saved).unwrap()],
@@ -882,7 +887,11 @@ fn fuzz_ograph_file() {
         names: input.display().to_string(),
         input,
         fixup: Some(&fix_crc_header as Fixup<'_>),
-        read: &|| OGraph::load(&path).map(|_| ()).map_err(err),
+        read: &|| {
+            let whole = OGraph::load(&path).map(|_| ()).map_err(err);
+            let within = OGraph::load_within(&path, Some(&budget));
+            whole.and(within.map(|_| ()).map_err(err))
+        },
     }
     .run();
 }

@@ -431,7 +431,12 @@ pub fn cmd_run(a: &RunArgs) -> Result<()> {
                 path.display()
             );
         }
-        Some(ograph::OGraph::load(&path).with_context(|| format!("--resume {}", path.display()))?)
+        // Loaded within the graph's memory budget (a long mission's graph may exceed it).
+        let budget = config.memory.graph_budget(&a.out);
+        Some(
+            ograph::OGraph::load_within(&path, budget.as_ref())
+                .with_context(|| format!("--resume {}", path.display()))?,
+        )
     } else {
         None
     };
