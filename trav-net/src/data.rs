@@ -279,9 +279,121 @@ macro_rules! check_augment_config {
 }
 pub(crate) use check_augment_config;
 
+/// Where a sample's covariance features lie: the columns of the lower-triangular square root
+/// `S` of a voxel's point covariance `P = S·Sᵀ` (voxmap's `covariance_{xx,xy,xz,yy,yz,zz}_sqrt`:
+/// `s00`, `s10`, `s20`, `s11`, `s21`, `s22`). [`augment`] turns them with the cube: a rotation
+/// or mirror `M` of the coordinates maps `P` to `M·P·Mᵀ`, whose Cholesky factor replaces `S`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct CovarianceColumns {
+    /// `covariance_xx_sqrt` (`s00`).
+    pub xx: usize,
+    /// `covariance_xy_sqrt` (`s10`).
+    pub xy: usize,
+    /// `covariance_xz_sqrt` (`s20`).
+    pub xz: usize,
+    /// `covariance_yy_sqrt` (`s11`).
+    pub yy: usize,
+    /// `covariance_yz_sqrt` (`s21`).
+    pub yz: usize,
+    /// `covariance_zz_sqrt` (`s22`).
+    pub zz: usize,
+}
+
+impl CovarianceColumns {
+    /// The six columns among feature `names` (voxmap's column names), or `None` unless all
+    /// six are there.
+    pub fn find<S: AsRef<str>>(names: &[S]) -> Option<Self> {
+        let at = |axes: &str| {
+            let name = format!("covariance_{axes}_sqrt");
+            names.iter().position(|n| n.as_ref() == name)
+        };
+        Some(Self {
+            xx: at("xx")?,
+            xy: at("xy")?,
+            xz: at("xz")?,
+            yy: at("yy")?,
+            yz: at("yz")?,
+            zz: at("zz")?,
+        })
+    }
+
+    /// The largest column index.
+    fn max(&self) -> usize {
+        [self.xx, self.xy, self.xz, self.yy, self.yz, self.zz]
+            .into_iter()
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// Replaces the factor in `row` (one voxel's features) by that of `M·P·Mᵀ`, where `M`
+    /// maps `(x, y)` to `(m[0]·x + m[1]·y, m[2]·x + m[3]·y)` and keeps `z`.
+    fn turn(&self, row: &mut [f32], m: [f64; 4]) {
+        let g = |c: usize| f64::from(row[c]);
+        let s = [
+            [g(self.xx), 0.0, 0.0],
+            [g(self.xy), g(self.yy), 0.0],
+            [g(self.xz), g(self.yz), g(self.zz)],
+        ];
+        // M·S, then P' = (M·S)(M·S)ᵀ.
+        let ms = [
+            [
+                m[0] * s[0][0] + m[1] * s[1][0],
+                m[0] * s[0][1] + m[1] * s[1][1],
+                0.0,
+            ],
+            [
+                m[2] * s[0][0] + m[3] * s[1][0],
+                m[2] * s[0][1] + m[3] * s[1][1],
+                0.0,
+            ],
+            s[2],
+        ];
+        let p = |i: usize, j: usize| (0..3).map(|k| ms[i][k] * ms[j][k]).sum::<f64>();
+        let l = cholesky([
+            [p(0, 0), 0.0, 0.0],
+            [p(1, 0), p(1, 1), 0.0],
+            [p(2, 0), p(2, 1), p(2, 2)],
+        ]);
+        row[self.xx] = l[0][0] as f32;
+        row[self.xy] = l[1][0] as f32;
+        row[self.yy] = l[1][1] as f32;
+        row[self.xz] = l[2][0] as f32;
+        row[self.yz] = l[2][1] as f32;
+        row[self.zz] = l[2][2] as f32;
+    }
+}
+
+/// The lower-triangular Cholesky factor (non-negative diagonal) of the symmetric positive
+/// semi-definite 3×3 matrix whose lower triangle is `p`; a pivot that rounding left at or
+/// below zero is taken as zero, with the column below it.
+fn cholesky(p: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
+    let mut l = [[0.0f64; 3]; 3];
+    for j in 0..3 {
+        let d = p[j][j] - (0..j).map(|k| l[j][k] * l[j][k]).sum::<f64>();
+        // Relative to the matrix's scale: covariances of 0.1 m voxels are ~1e-4 m².
+        let scale = p[0][0].max(p[1][1]).max(p[2][2]);
+        if d <= 1e-12 * scale || d <= 0.0 {
+            continue;
+        }
+        l[j][j] = d.sqrt();
+        for i in j + 1..3 {
+            let v = p[i][j] - (0..j).map(|k| l[i][k] * l[j][k]).sum::<f64>();
+            l[i][j] = v / l[j][j];
+        }
+    }
+    l
+}
+
 /// Returns an augmented copy of `sample` (deterministic for a given RNG state). A sample whose
-/// voxels would all be dropped keeps its voxels.
-pub fn augment(sample: &Sample, config: &AugmentConfig, rng: &mut ChaCha8Rng) -> Sample {
+/// voxels would all be dropped keeps its voxels. With `covariance` (the columns of the
+/// covariance features, [`CovarianceColumns::find`]), rotations and mirrors turn each voxel's
+/// covariance with its coordinates; without, the features are copied unchanged.
+pub fn augment(
+    sample: &Sample,
+    config: &AugmentConfig,
+    covariance: Option<&CovarianceColumns>,
+    rng: &mut ChaCha8Rng,
+) -> Sample {
     if !config.enabled {
         return sample.clone();
     }
@@ -308,6 +420,19 @@ pub fn augment(sample: &Sample, config: &AugmentConfig, rng: &mut ChaCha8Rng) ->
     } else {
         [0, 0]
     };
+    // The linear part of the coordinate map, for the covariance features.
+    let mut m = [1.0, 0.0, 0.0, 1.0];
+    for _ in 0..rot {
+        // (x, y) -> (-y, x), after what came before.
+        m = [-m[2], -m[3], m[0], m[1]];
+    }
+    if mx {
+        m = [-m[0], -m[1], m[2], m[3]];
+    }
+    if my {
+        m = [m[0], m[1], -m[2], -m[3]];
+    }
+    let covariance = covariance.filter(|c| m != [1.0, 0.0, 0.0, 1.0] && c.max() < nf);
     let mut out = Sample {
         coords: Vec::with_capacity(sample.len()),
         features: Vec::with_capacity(sample.features.len()),
@@ -332,6 +457,10 @@ pub fn augment(sample: &Sample, config: &AugmentConfig, rng: &mut ChaCha8Rng) ->
         out.coords.push([x + shift[0], y + shift[1], z]);
         out.features
             .extend_from_slice(&sample.features[i * nf..(i + 1) * nf]);
+        if let Some(c) = covariance {
+            let start = out.features.len() - nf;
+            c.turn(&mut out.features[start..], m);
+        }
         out.labels.push(sample.labels[i]);
         out.mask.push(sample.mask[i]);
     }
@@ -420,6 +549,112 @@ mod tests {
         assert!(m.abs() < 1e-5 && (v - 1.0).abs() < 1e-4);
     }
 
+    /// `S·Sᵀ` of a packed factor `[s00, s10, s20, s11, s21, s22]`.
+    fn product(f: [f64; 6]) -> [[f64; 3]; 3] {
+        let s = [[f[0], 0.0, 0.0], [f[1], f[3], 0.0], [f[2], f[4], f[5]]];
+        let mut p = [[0.0; 3]; 3];
+        for (i, row) in p.iter_mut().enumerate() {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = (0..3).map(|k| s[i][k] * s[j][k]).sum();
+            }
+        }
+        p
+    }
+
+    #[test]
+    fn rotations_and_mirrors_turn_the_covariance_with_the_coordinates() {
+        // Columns: one other feature, then the factor in voxmap's order (xx, xy, xz, yy, yz,
+        // zz), of a covariance elongated along x and tilted: P = S·Sᵀ.
+        let names = [
+            "permeability",
+            "covariance_xx_sqrt",
+            "covariance_xy_sqrt",
+            "covariance_xz_sqrt",
+            "covariance_yy_sqrt",
+            "covariance_yz_sqrt",
+            "covariance_zz_sqrt",
+        ];
+        let cols = CovarianceColumns::find(&names).unwrap();
+        assert_eq!((cols.xx, cols.xy, cols.zz), (1, 2, 6));
+        assert_eq!(CovarianceColumns::find(&names[..6]), None);
+        let factor = [0.04f32, 0.012, -0.006, 0.015, 0.004, 0.009];
+        let p = product(factor.map(f64::from));
+        // Three voxels whose differences give the coordinate map's linear part.
+        let coords = vec![[0, 0, 0], [1, 0, 0], [0, 1, 0]];
+        let mut features = Vec::new();
+        for _ in 0..3 {
+            features.push(0.3f32);
+            features.extend_from_slice(&factor);
+        }
+        let s = Sample {
+            coords,
+            features,
+            n_features: 7,
+            labels: vec![1.0; 3],
+            mask: vec![true; 3],
+        };
+        let cfg = AugmentConfig {
+            drop_voxel_p: 0.0,
+            rotate_p: 0.7,
+            mirror_x_p: 0.5,
+            mirror_y_p: 0.5,
+            shift_p: 0.5,
+            ..AugmentConfig::default()
+        };
+        let mut seen = std::collections::BTreeSet::new();
+        for seed in 0..64 {
+            let a = augment(&s, &cfg, Some(&cols), &mut ChaCha8Rng::seed_from_u64(seed));
+            // M's columns are the images of the unit steps along x and y.
+            let d = |i: usize| {
+                [
+                    f64::from(a.coords[i][0] - a.coords[0][0]),
+                    f64::from(a.coords[i][1] - a.coords[0][1]),
+                ]
+            };
+            let (ex, ey) = (d(1), d(2));
+            let m = [[ex[0], ey[0], 0.0], [ex[1], ey[1], 0.0], [0.0, 0.0, 1.0]];
+            seen.insert(m.map(|r| r.map(|v| v as i32)));
+            // Expected M·P·Mᵀ.
+            let mut want = [[0.0; 3]; 3];
+            for (i, row) in want.iter_mut().enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v = (0..3)
+                        .flat_map(|k| (0..3).map(move |l| (k, l)))
+                        .map(|(k, l)| m[i][k] * p[k][l] * m[j][l])
+                        .sum();
+                }
+            }
+            for v in 0..3 {
+                let row = &a.features[v * 7..(v + 1) * 7];
+                assert_eq!(row[0], 0.3, "other features unchanged");
+                let f = [row[1], row[2], row[3], row[4], row[5], row[6]].map(f64::from);
+                assert!(
+                    f[0] >= 0.0 && f[3] >= 0.0 && f[5] >= 0.0,
+                    "a Cholesky factor: {f:?}"
+                );
+                let got = product(f);
+                for i in 0..3 {
+                    for j in 0..3 {
+                        assert!(
+                            (got[i][j] - want[i][j]).abs() <= 1e-6 * (1.0 + want[i][j].abs()),
+                            "seed {seed}, M {m:?}: P'[{i}][{j}] = {} against {}",
+                            got[i][j],
+                            want[i][j]
+                        );
+                    }
+                }
+            }
+            if m == [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] {
+                assert_eq!(a.features, s.features, "no turn: the features as they were");
+            }
+        }
+        // The eight maps of the dihedral group (four rotations, mirrored or not) all drawn.
+        assert_eq!(seen.len(), 8, "{seen:?}");
+        // Without the columns, every feature is copied.
+        let a = augment(&s, &cfg, None, &mut ChaCha8Rng::seed_from_u64(5));
+        assert_eq!(a.features, s.features);
+    }
+
     #[test]
     fn augment_is_deterministic_and_bijective_on_kept_voxels() {
         let s = sample();
@@ -429,8 +664,8 @@ mod tests {
             mirror_x_p: 1.0,
             ..AugmentConfig::default()
         };
-        let a = augment(&s, &cfg, &mut ChaCha8Rng::seed_from_u64(3));
-        let b = augment(&s, &cfg, &mut ChaCha8Rng::seed_from_u64(3));
+        let a = augment(&s, &cfg, None, &mut ChaCha8Rng::seed_from_u64(3));
+        let b = augment(&s, &cfg, None, &mut ChaCha8Rng::seed_from_u64(3));
         assert_eq!(a, b);
         assert_eq!(a.len(), s.len());
         let mut set: Vec<_> = a.coords.clone();

@@ -18,7 +18,7 @@ mod unet;
 
 pub use burn;
 pub use checkpoint::{CHECKPOINT_VERSION, ENSEMBLE_CHECKPOINT_VERSION, recover_interrupted_save};
-pub use data::{AugmentConfig, Batch, Sample, StandardScaler, augment};
+pub use data::{AugmentConfig, Batch, CovarianceColumns, Sample, StandardScaler, augment};
 pub use device::ComputeDevice;
 pub use error::{Result, TravNetError};
 pub use fast::{Parallelism, fast_conv_backward, fast_conv_forward};

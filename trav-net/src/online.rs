@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use burn::tensor::Device;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{Sample, StandardScaler};
+use crate::data::{CovarianceColumns, Sample, StandardScaler};
 use crate::error::{Result, TravNetError};
 use crate::model::{Ensemble, EnsemblePrediction, TravModel};
 use crate::replay::Replay;
@@ -680,6 +680,7 @@ impl Worker {
                     train,
                     &self.device,
                 )?;
+                t.turn_covariance(CovarianceColumns::find(&self.feature_names));
                 t.anchor(self.config.base_anchor)?;
                 t.distill_from(Some(base.clone()), self.config.base_distill)?;
                 t.train_only(self.config.base_trainable)?;
@@ -694,10 +695,9 @@ impl Worker {
                 );
                 let scaler = StandardScaler::fit(samples.iter().copied(), net_cfg.in_features)?;
                 let net = net_cfg.try_init(&self.device)?;
-                Ok((
-                    Trainer::new(net, net_cfg, scaler, train, &self.device)?,
-                    self.config.train.lr,
-                ))
+                let mut t = Trainer::new(net, net_cfg, scaler, train, &self.device)?;
+                t.turn_covariance(CovarianceColumns::find(&self.feature_names));
+                Ok((t, self.config.train.lr))
             }
         }
     }

@@ -10,7 +10,9 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{AugmentConfig, Batch, Sample, StandardScaler, augment, shuffle};
+use crate::data::{
+    AugmentConfig, Batch, CovarianceColumns, Sample, StandardScaler, augment, shuffle,
+};
 use crate::error::{Result, TravNetError};
 use crate::layers::RowIndexing;
 use crate::metrics::{Scores, kfold_indices};
@@ -335,6 +337,9 @@ pub struct Trainer {
     teacher: Option<(f32, TravModel)>,
     /// The parameters the optimiser updates (`None`: all; [`Trainer::train_only`]).
     trainable: Option<Vec<ParamId>>,
+    /// The covariance feature columns augmentation turns with the cube
+    /// ([`Trainer::turn_covariance`]).
+    covariance: Option<CovarianceColumns>,
 }
 
 impl std::fmt::Debug for Trainer {
@@ -378,6 +383,7 @@ impl Trainer {
             anchor: None,
             teacher: None,
             trainable: None,
+            covariance: None,
             net: Some(net),
             ema: None,
             optim,
@@ -390,6 +396,15 @@ impl Trainer {
             steps_done: 0,
             last_loss: f64::NAN,
         })
+    }
+
+    /// Which feature columns hold the covariance square root ([`CovarianceColumns::find`] of
+    /// the feature names): augmentation's rotations and mirrors then turn each voxel's
+    /// covariance with its coordinates, so an augmented cube's shape features agree with its
+    /// geometry. `None` (the default of [`Trainer::new`], which does not know the names)
+    /// copies every feature unchanged.
+    pub fn turn_covariance(&mut self, columns: Option<CovarianceColumns>) {
+        self.covariance = columns;
     }
 
     /// The scaler used on the inputs.
@@ -517,7 +532,14 @@ impl Trainer {
     pub fn step(&mut self, samples: &[&Sample], lr: f64) -> Result<Option<f64>> {
         let augmented: Vec<Sample> = samples
             .iter()
-            .map(|s| augment(s, &self.config.augment, &mut self.rng))
+            .map(|s| {
+                augment(
+                    s,
+                    &self.config.augment,
+                    self.covariance.as_ref(),
+                    &mut self.rng,
+                )
+            })
             .collect();
         let batch = Batch::new(augmented.iter(), &self.scaler)?;
         let Some(net) = self.net.take() else {
@@ -927,6 +949,7 @@ pub fn train_offline(
     let scaler = StandardScaler::fit(samples, net_config.in_features)?;
     let net = net_config.try_init(device)?;
     let mut trainer = Trainer::new(net, net_config.clone(), scaler, config.clone(), device)?;
+    trainer.turn_covariance(CovarianceColumns::find(&feature_names));
     let refs: Vec<&Sample> = samples.iter().collect();
     let report = trainer.fit(&refs, &[], config.epochs, config.lr, None)?;
     let model = trainer.model(feature_names, samples.len(), "offline")?;

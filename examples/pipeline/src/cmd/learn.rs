@@ -260,6 +260,7 @@ pub fn train_model(
     let lr = train.lr;
     let scaler = StandardScaler::fit(&samples, net.in_features)?;
     let mut trainer = Trainer::new(net.try_init(&device)?, net.clone(), scaler, train, &device)?;
+    trainer.turn_covariance(trav_net::CovarianceColumns::find(&feature_names(set)));
     let refs: Vec<&Sample> = samples.iter().collect();
     let bar = if setup.progress {
         ProgressBar::new(setup.epochs as u64)
