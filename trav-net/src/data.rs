@@ -205,6 +205,11 @@ pub struct AugmentConfig {
     pub shift_min: i32,
     /// Maximum shift magnitude (voxels).
     pub shift_max: i32,
+    /// Whether rotations and mirrors turn the covariance features with the coordinates (not
+    /// in the paper; off by default): needs the covariance columns ([`CovarianceColumns`],
+    /// [`Trainer::turn_covariance`](crate::Trainer::turn_covariance)). Measured once on the
+    /// built-in base model's training, it scored lower on held-out maps (trav-net README).
+    pub turn_covariance: bool,
 }
 
 impl Default for AugmentConfig {
@@ -218,6 +223,7 @@ impl Default for AugmentConfig {
             shift_p: 0.25,
             shift_min: 1,
             shift_max: 5,
+            turn_covariance: false,
         }
     }
 }
@@ -385,9 +391,10 @@ fn cholesky(p: [[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 /// Returns an augmented copy of `sample` (deterministic for a given RNG state). A sample whose
-/// voxels would all be dropped keeps its voxels. With `covariance` (the columns of the
-/// covariance features, [`CovarianceColumns::find`]), rotations and mirrors turn each voxel's
-/// covariance with its coordinates; without, the features are copied unchanged.
+/// voxels would all be dropped keeps its voxels. With [`AugmentConfig::turn_covariance`] and
+/// `covariance` (the columns of the covariance features, [`CovarianceColumns::find`]),
+/// rotations and mirrors turn each voxel's covariance with its coordinates; otherwise the
+/// features are copied unchanged.
 pub fn augment(
     sample: &Sample,
     config: &AugmentConfig,
@@ -432,7 +439,8 @@ pub fn augment(
     if my {
         m = [m[0], m[1], -m[2], -m[3]];
     }
-    let covariance = covariance.filter(|c| m != [1.0, 0.0, 0.0, 1.0] && c.max() < nf);
+    let covariance =
+        covariance.filter(|c| config.turn_covariance && m != [1.0, 0.0, 0.0, 1.0] && c.max() < nf);
     let mut out = Sample {
         coords: Vec::with_capacity(sample.len()),
         features: Vec::with_capacity(sample.features.len()),
@@ -599,6 +607,7 @@ mod tests {
             mirror_x_p: 0.5,
             mirror_y_p: 0.5,
             shift_p: 0.5,
+            turn_covariance: true,
             ..AugmentConfig::default()
         };
         let mut seen = std::collections::BTreeSet::new();
@@ -650,9 +659,17 @@ mod tests {
         }
         // The eight maps of the dihedral group (four rotations, mirrored or not) all drawn.
         assert_eq!(seen.len(), 8, "{seen:?}");
-        // Without the columns, every feature is copied.
+        // Without the columns, or with the switch off, every feature is copied.
         let a = augment(&s, &cfg, None, &mut ChaCha8Rng::seed_from_u64(5));
         assert_eq!(a.features, s.features);
+        let off = AugmentConfig {
+            turn_covariance: false,
+            ..cfg
+        };
+        for seed in 0..8 {
+            let a = augment(&s, &off, Some(&cols), &mut ChaCha8Rng::seed_from_u64(seed));
+            assert_eq!(a.features, s.features);
+        }
     }
 
     #[test]

@@ -399,10 +399,10 @@ impl Trainer {
     }
 
     /// Which feature columns hold the covariance square root ([`CovarianceColumns::find`] of
-    /// the feature names): augmentation's rotations and mirrors then turn each voxel's
-    /// covariance with its coordinates, so an augmented cube's shape features agree with its
-    /// geometry. `None` (the default of [`Trainer::new`], which does not know the names)
-    /// copies every feature unchanged.
+    /// the feature names): with [`AugmentConfig::turn_covariance`], augmentation's rotations
+    /// and mirrors then turn each voxel's covariance with its coordinates, so an augmented
+    /// cube's shape features agree with its geometry. `None` (the default of
+    /// [`Trainer::new`], which does not know the names) copies every feature unchanged.
     pub fn turn_covariance(&mut self, columns: Option<CovarianceColumns>) {
         self.covariance = columns;
     }

@@ -643,6 +643,11 @@ const AUGMENT: Docs = &[
     ("shift_p", "Probability of shifting x and y."),
     ("shift_min", "Minimum shift magnitude, voxels."),
     ("shift_max", "Maximum shift magnitude, voxels."),
+    (
+        "turn_covariance",
+        "Rotations and mirrors turn the covariance features with the cube's coordinates (not in \
+         the paper), on / off.",
+    ),
 ];
 
 const NET_SETUP: Docs = &[
