@@ -492,8 +492,22 @@ impl OGraph {
         let zone = dilate(changed, 2 * r);
         self.grown.retain(|k| !zone.contains(&[k.x, k.y]));
         let seed_columns = dilate(&zone, r);
+        self.grow_from_columns(&seed_columns);
+    }
+
+    /// Grows NTR from the seeds in those of `columns` in memory into `grown`. The union over
+    /// seeds does not depend on their order, so growing part by part (a streamed load's
+    /// strips) gives [`grow_ntr`](Self::grow_ntr)'s set when every column within the reach of
+    /// a seed is in memory at its turn.
+    pub(crate) fn grow_from_columns<'a>(
+        &mut self,
+        columns: impl IntoIterator<Item = &'a [i32; 2]>,
+    ) {
+        if self.growth_reach_voxels() == 0 {
+            return;
+        }
         let mut seeds: Vec<VoxelKey> = Vec::new();
-        for c in &seed_columns {
+        for c in columns {
             if let Some(col) = self.columns.get(c) {
                 seeds.extend(
                     col.iter()
@@ -1155,31 +1169,6 @@ impl OGraph {
             }
         }
         Ok(report)
-    }
-
-    /// A streamed load's growth step: grows NTR from the seeds in the resident `columns`
-    /// (the union over seeds does not depend on their order, so growing strip by strip gives
-    /// [`grow_ntr`](Self::grow_ntr)'s set when every column within the reach of a seed is
-    /// resident at its turn).
-    #[cfg(feature = "persistence")]
-    pub(crate) fn grow_from_columns(&mut self, columns: &[[i32; 2]]) {
-        if self.growth_reach_voxels() == 0 {
-            return;
-        }
-        let mut seeds: Vec<VoxelKey> = Vec::new();
-        for c in columns {
-            if let Some(col) = self.columns.get(c) {
-                seeds.extend(
-                    col.iter()
-                        .filter(|(_, v)| self.is_growth_seed(v))
-                        .map(|(z, _)| VoxelKey::new(c[0], c[1], *z)),
-                );
-            }
-        }
-        seeds.sort_unstable();
-        let mut grown = std::mem::take(&mut self.grown);
-        self.grow_from(&seeds, &mut grown);
-        self.grown = grown;
     }
 
     /// NTR growth's reach in strips of tiles (a tile column, [`TILE`](crate::TILE) voxel

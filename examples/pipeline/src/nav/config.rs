@@ -94,7 +94,9 @@ pub struct NavConfig {
     pub learned: bool,
     /// Run the geometric baseline.
     pub geometric: bool,
-    /// The geometric baseline's parameters.
+    /// The geometric baseline's parameters: `costmap`'s rigid world with a step height of
+    /// 0.25 m instead of 0.15 m, its best on `bench nav` (with `inscribed_radius` 0.4 m: 40
+    /// of 63 goals against 26 at 0.15 m / 0.5 m; docs/measurements.md §16.5).
     pub baseline: RigidWorldConfig,
     /// A goal is *vegetation-blocked* when the ground truth's shortest rigid-world route to it
     /// (every object in the baseline's height band an obstacle, vegetation included) is
@@ -133,7 +135,7 @@ impl Default for NavConfig {
             inflation: Some(InflationConfig {
                 inflation_radius: 1.2,
                 cost_scaling_factor: 3.0,
-                inscribed_radius: 0.5,
+                inscribed_radius: 0.4,
             }),
             geofence_margin_m: 0.9,
             bump_memory: true,
@@ -142,7 +144,10 @@ impl Default for NavConfig {
             drift: false,
             learned: true,
             geometric: true,
-            baseline: RigidWorldConfig::default(),
+            baseline: RigidWorldConfig {
+                step_height_m: 0.25,
+                ..RigidWorldConfig::default()
+            },
             vegetation_detour_ratio: 1.5,
         }
     }
