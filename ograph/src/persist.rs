@@ -394,7 +394,7 @@ impl OGraph {
             return Err(corrupt(format!("{} trailing bytes", len - r.read)));
         }
         if g.last_node.is_some_and(|n| n as usize >= g.nodes.len()) {
-            return Err(corrupt("an edge names a missing node".into()));
+            return Err(corrupt("the newest node is missing".into()));
         }
         g.evict_to_budget()?;
         Ok(g)
