@@ -1121,6 +1121,13 @@ impl OGraph {
     /// [`OGraphError::Io`] if the spill file cannot be written; the tile that failed and those
     /// after it stay in memory.
     pub fn evict_to_budget(&mut self) -> Result<EvictionReport> {
+        self.evict_within(|_| true)
+    }
+
+    /// [`evict_to_budget`](Self::evict_to_budget) choosing only among the tiles `evictable`
+    /// accepts.
+    #[cfg_attr(not(feature = "persistence"), allow(unused_variables))]
+    fn evict_within(&mut self, evictable: impl Fn([i32; 2]) -> bool) -> Result<EvictionReport> {
         let before = self.memory().bytes;
         #[allow(unused_mut)]
         let mut report = EvictionReport {
@@ -1140,7 +1147,10 @@ impl OGraph {
             let mut tiles: FxHashMap<[i32; 2], usize> = FxHashMap::default();
             let slot = std::mem::size_of::<[i32; 2]>() + std::mem::size_of::<Column>() + 1;
             for (c, col) in &self.columns {
-                *tiles.entry(tile_of(*c)).or_default() += Self::column_bytes(col) + slot;
+                let t = tile_of(*c);
+                if evictable(t) {
+                    *tiles.entry(t).or_default() += Self::column_bytes(col) + slot;
+                }
             }
             let mut order: Vec<(u64, [i32; 2], usize)> = tiles
                 .into_iter()
@@ -1179,43 +1189,12 @@ impl OGraph {
         (self.growth_reach_voxels() + crate::spill::TILE - 1) / crate::spill::TILE
     }
 
-    /// A streamed load's eviction step: with more bytes in memory than the budget, evicts
-    /// resident tiles whose strip (tile x) is at most `last_strip`, in tile order, down to
-    /// three quarters of the budget (as [`evict_to_budget`](Self::evict_to_budget)).
+    /// A streamed load's eviction step: [`evict_to_budget`](Self::evict_to_budget) among the
+    /// resident tiles whose strip (tile x) is at most `last_strip` (a loaded graph's tiles
+    /// have no write cycle, so they go in tile order).
     #[cfg(feature = "persistence")]
     pub(crate) fn evict_strips_through(&mut self, last_strip: i32) -> Result<()> {
-        let Some(budget) = self.memory_budget() else {
-            return Ok(());
-        };
-        let mut bytes = self.memory().bytes;
-        if bytes <= budget {
-            return Ok(());
-        }
-        let target = budget / 4 * 3;
-        let slot = std::mem::size_of::<[i32; 2]>() + std::mem::size_of::<Column>() + 1;
-        let mut tiles: std::collections::BTreeMap<[i32; 2], usize> = Default::default();
-        for (c, col) in &self.columns {
-            let t = tile_of(*c);
-            if t[0] <= last_strip {
-                *tiles.entry(t).or_default() += Self::column_bytes(col) + slot;
-            }
-        }
-        let mut report = EvictionReport::default();
-        let mut result = Ok(());
-        for (tile, tile_bytes) in tiles {
-            if bytes <= target {
-                break;
-            }
-            if let Err(e) = self.evict_tile(tile, &mut report) {
-                result = Err(e);
-                break;
-            }
-            bytes = bytes.saturating_sub(tile_bytes);
-        }
-        if report.evicted_tiles > 0 {
-            self.columns.shrink_to_fit();
-        }
-        result
+        self.evict_within(|t| t[0] <= last_strip).map(|_| ())
     }
 
     /// Drops one resident tile from memory, writing its record unless the spill file holds a
