@@ -533,6 +533,12 @@ const ONLINE: Docs = &[
          random sample of every cube sent (reservoir sampling), so memory stays bounded on a \
          mission of any length; every new or changed cube is trained on once, kept or not.",
     ),
+    (
+        "replay_budget_mb",
+        "Heap bytes the kept replay cubes may hold, MB (0 = no bound): over it, uniformly drawn \
+         cubes leave and the capacity shrinks to what fits (cubes fill in as ground is driven \
+         over again), so the set stays a uniform sample.",
+    ),
 ];
 
 const STRATEGY: Docs = &[
@@ -590,6 +596,12 @@ const TRAIN: Docs = &[
         "Weight decay (L2 penalty added to the gradient, as PyTorch's Adam).",
     ),
     ("batch_size", "Cubes per mini-batch, count."),
+    (
+        "max_batch_voxels",
+        "Voxels per mini-batch, at most (0 = no bound): a batch stops taking cubes before one \
+         would exceed it (at least one cube), so a training step's memory stays bounded as \
+         cubes fill in, count.",
+    ),
     ("epochs", "Maximum epochs of offline training, count."),
     (
         "patience",
@@ -789,6 +801,12 @@ const NAV: Docs = &[
          the rest of the run, on / off.",
     ),
     ("bump_radius_m", "See `bump_memory`, metres."),
+    (
+        "learned_band_factor",
+        "The learned p(TR) of every voxel in a column with an occupied voxel in the baseline's \
+         height band is multiplied by this, so the planner goes around such columns where a \
+         detour is cheap; 1 turns it off, factor in (0, 1].",
+    ),
     (
         "lidar_columns",
         "Lidar columns per sweep while navigating, count (a file cannot unset it to the run's).",

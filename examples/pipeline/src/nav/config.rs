@@ -85,6 +85,16 @@ pub struct NavConfig {
     /// into the same bush again (measured over 45 goals with `ohm` models: 0.5 m reached 21,
     /// 1 m 31; see examples/pipeline/README.md).
     pub bump_radius_m: f64,
+    /// The learned p(TR) of every voxel in a rigid-world obstacle column (the
+    /// [`baseline`](Self::baseline)'s height band) is multiplied by this before the costmap is
+    /// built: vegetation that stands in the band stays passable, but costs more than open
+    /// ground, so the planner goes around it where a detour is cheap and misjudged objects
+    /// (logs rated traversable) are met less often. A column becomes lethal where the factor
+    /// takes its p̄ to the costmap's `lethal_threshold` λ or below, so a factor at or below λ
+    /// (0.3) is the geometric baseline. 1 turns it off; in `(0, 1]`. Default 0.4, the best of
+    /// 1, 0.8, 0.6, 0.5 and 0.4 on `bench nav` (63 goals on 9 held-out scenes: collisions a
+    /// goal 0.56 at 1, 0.14 at 0.4, goals reached 59 and 61; docs/measurements.md §17.1).
+    pub learned_band_factor: f32,
     /// Lidar columns per sweep while navigating (`None`: the run's).
     pub lidar_columns: Option<usize>,
     /// Pose-estimate drift while navigating (off by default: the goals are in the world frame
@@ -140,6 +150,7 @@ impl Default for NavConfig {
             geofence_margin_m: 0.9,
             bump_memory: true,
             bump_radius_m: 1.0,
+            learned_band_factor: 0.4,
             lidar_columns: Some(600),
             drift: false,
             learned: true,
@@ -230,6 +241,12 @@ impl NavConfig {
             "unknown_cost",
             self.unknown_cost,
             "must be a number >= 0 (inf: impassable)",
+        )?;
+        check(
+            self.learned_band_factor > 0.0 && self.learned_band_factor <= 1.0,
+            "learned_band_factor",
+            self.learned_band_factor,
+            "must be in (0, 1] (1: off)",
         )?;
         if let Some(n) = self.lidar_columns {
             check(n > 0, "lidar_columns", n, "must be >= 1")?;

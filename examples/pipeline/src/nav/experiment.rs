@@ -11,7 +11,7 @@ use forest_sim::{
 use nalgebra::{Isometry3, Point2, Point3, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use voxmap::{VoxMapConfig, VoxelMap};
+use voxmap::{VoxMapConfig, VoxelKey, VoxelMap};
 
 use trav_pipeline::Estimator;
 use trav_pipeline::estimator::map_voxels;
@@ -280,7 +280,17 @@ impl<'a> Robot<'a> {
         }
         let t = Instant::now();
         let probs = match self.source {
-            CostSource::Learned(estimator) => estimator.predict(&voxels)?,
+            CostSource::Learned(estimator) => {
+                let mut probs = estimator.predict(&voxels)?;
+                scale_band_columns(
+                    &mut probs,
+                    &voxels,
+                    self.map.resolution(),
+                    &self.config.baseline,
+                    self.config.learned_band_factor,
+                );
+                probs
+            }
             CostSource::Geometric => {
                 rigid_world_probs(&voxels, self.map.resolution(), &self.config.baseline)
             }
@@ -319,6 +329,28 @@ impl<'a> Robot<'a> {
                 _ => Planned::None,
             },
         )
+    }
+}
+
+/// Multiplies the p(TR) of every voxel in a rigid-world obstacle column of `voxels` (keys at
+/// `resolution`) by `factor` ([`NavConfig::learned_band_factor`]; 1 leaves them).
+fn scale_band_columns(
+    probs: &mut [f32],
+    voxels: &[(VoxelKey, voxmap::Voxel)],
+    resolution: f64,
+    baseline: &costmap::RigidWorldConfig,
+    factor: f32,
+) {
+    if factor >= 1.0 {
+        return;
+    }
+    for (p, r) in probs
+        .iter_mut()
+        .zip(rigid_world_probs(voxels, resolution, baseline))
+    {
+        if r == 0.0 {
+            *p *= factor;
+        }
     }
 }
 
@@ -728,4 +760,36 @@ pub fn navigate(
         sources,
         config: config.clone(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn the_band_factor_scales_whole_obstacle_columns_only() {
+        let occupied = |x, y, z| {
+            let mut v = voxmap::Voxel::unobserved(Point3::origin());
+            v.log_odds = 2.0;
+            (VoxelKey::new(x, y, z), v)
+        };
+        // Flat ground of 7 × 7 columns at z = 0; a 0.6 m post on (3, 3) and a 0.1 m stone,
+        // below the 0.25 m step, on (1, 1).
+        let mut voxels: Vec<_> = (0..7)
+            .flat_map(|x| (0..7).map(move |y| occupied(x, y, 0)))
+            .collect();
+        voxels.extend((1..=6).map(|z| occupied(3, 3, z)));
+        voxels.push(occupied(1, 1, 1));
+        let baseline = NavConfig::default().baseline;
+        let mut probs = vec![0.9; voxels.len()];
+        scale_band_columns(&mut probs, &voxels, 0.1, &baseline, 0.5);
+        for ((k, _), p) in voxels.iter().zip(&probs) {
+            let expected = if (k.x, k.y) == (3, 3) { 0.45 } else { 0.9 };
+            assert!((p - expected).abs() < 1e-6, "{k:?}: {p}");
+        }
+        let mut unchanged = vec![0.9; voxels.len()];
+        scale_band_columns(&mut unchanged, &voxels, 0.1, &baseline, 1.0);
+        assert!(unchanged.iter().all(|&p| p == 0.9));
+    }
 }

@@ -9,7 +9,10 @@
 //! the costmap window, through the same `costmap` pipeline (support surface, virtual cells,
 //! cost `c(p̄)`, the same inflation) and the same A* planner; only p(TR) per voxel differs.
 //!
-//! - **Learned**: p(TR) of every voxel from the trained model ([`Estimator`]).
+//! - **Learned**: p(TR) of every voxel from the trained model ([`Estimator`]), multiplied by
+//!   [`NavConfig::learned_band_factor`] in the columns the geometric baseline calls obstacles
+//!   (below), so vegetation in the robot's body band stays passable but costs more than open
+//!   ground and the planner goes around it where a detour is cheap.
 //! - **Geometric** (rigid world): a voxel column is an obstacle when it holds an *occupied*
 //!   voxel (returns and log-odds > 0, p_occ > 0.5) higher than
 //!   [`RigidWorldConfig::step_height_m`] above the local ground and at most
