@@ -60,6 +60,11 @@ fn default_online_learner_warms_up_averages_and_fits_its_cycle() {
     assert_eq!(c.train.ema_decay, 0.99);
     assert_eq!(c.train.batch_size, 16);
     assert_eq!(c.replay_capacity, 256, "a bounded replay set");
+    assert_eq!(c.replay_budget_mb, 64.0, "in bytes too");
+    assert_eq!(
+        c.train.max_batch_voxels, 100_000,
+        "a training step's memory bounded"
+    );
     assert!(
         c.cycle_period_s < 40.0,
         "the budget leaves room for the step in flight"
@@ -132,6 +137,8 @@ fn online_paper_is_the_papers_values() {
     assert_eq!(c.cycle_period_s, 40.0);
     assert_eq!(c.lr_warmup_steps, 0);
     assert_eq!(c.replay_capacity, 0, "the paper keeps every cube");
+    assert_eq!(c.replay_budget_mb, 0.0);
+    assert_eq!(c.train.max_batch_voxels, 0);
     let t: &TrainConfig = &c.train;
     assert_eq!((t.lr, t.fine_tune_lr, t.weight_decay), (5e-4, 1e-4, 9e-4));
     assert_eq!((t.batch_size, t.epochs, t.patience), (64, 150, 2));

@@ -184,6 +184,18 @@ pub struct OnlineConfig {
     /// each, so about 80 MB; an 8-minute run sends about 150, a 20-minute one about 310.
     #[serde(default = "default_replay_capacity")]
     pub replay_capacity: usize,
+    /// Heap bytes the kept replay cubes may hold, MB (10^6 bytes; not in the paper; `0`: no
+    /// bound). A cube of ground driven over for an hour holds several times the voxels of a
+    /// fresh one, so a capacity in cubes alone lets the replay set grow (66 MB after 20
+    /// simulated minutes of the pipeline's default run, 311 MB after 240); over the budget,
+    /// uniformly drawn cubes leave and the capacity shrinks to what fits, so the set stays a
+    /// uniform sample of every cube sent. Default 64 MB (an 8-minute run keeps about 45 MB).
+    #[serde(default = "default_replay_budget_mb")]
+    pub replay_budget_mb: f64,
+}
+
+fn default_replay_budget_mb() -> f64 {
+    64.0
 }
 
 fn default_replay_capacity() -> usize {
@@ -201,6 +213,7 @@ impl Default for OnlineConfig {
             net: TravNetConfig::default(),
             train: TrainConfig {
                 batch_size: 16,
+                max_batch_voxels: 100_000,
                 ema_decay: 0.99,
                 ..TrainConfig::default()
             },
@@ -212,23 +225,27 @@ impl Default for OnlineConfig {
             selection: ModelSelection::Latest,
             selection_margin: 0.0,
             replay_capacity: default_replay_capacity(),
+            replay_budget_mb: default_replay_budget_mb(),
         }
     }
 }
 
 impl OnlineConfig {
-    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in six fields:
+    /// The paper's values (docs/ARCHITECTURE.md, "Defaults"). They differ from `Default` in eight fields:
     /// - `cycle_period_s: 40.0`, the whole cycle period δt as the training budget (default 35
     ///   s: the step in flight may overrun the deadline by one step, so the cycle stays inside
     ///   δt = 40 s on 2 busy cores);
     /// - `train.batch_size: 64` (default 16: a time-budgeted cycle holds a few dozen cubes, so
     ///   smaller batches give it several optimiser steps per epoch);
+    /// - `train.max_batch_voxels: 0`, no bound (default 100 000: a step's memory stays that of
+    ///   a fresh map's batch as the cubes fill in on a long mission);
     /// - `train.ema_decay: 0.0`, the raw weights published (default 0.99: a moving average);
     /// - `lr_warmup_steps: 0`: a random model fine-tunes at `fine_tune_lr` from its second
     ///   cycle on (default 100 steps at `lr` first: at `lr` throughout the held-out MCC of the
     ///   pipeline's default run peaked near 0.6 and fell; without the warm-up a random start
     ///   learns too slowly at `fine_tune_lr`);
-    /// - `replay_capacity: 0`: every cube kept (default 256: a bounded uniform sample);
+    /// - `replay_capacity: 0` and `replay_budget_mb: 0.0`: every cube kept (default 256 cubes
+    ///   and 64 MB: a bounded uniform sample);
     /// - `base_distill: 0.0`: a base model's fine-tuning without distillation into the
     ///   unlabelled voxels (default 1.0).
     ///
@@ -244,6 +261,7 @@ impl OnlineConfig {
             train: TrainConfig::default(),
             lr_warmup_steps: 0,
             replay_capacity: 0,
+            replay_budget_mb: 0.0,
             base_distill: 0.0,
             ..Self::default()
         }
@@ -251,7 +269,7 @@ impl OnlineConfig {
 
     /// Checks every field: `n_adapt`, `cycle_period_s` and `ensemble_size` > 0, the ranges
     /// of [`TravNetConfig::validate`] and [`TrainConfig::validate`] for `net` and `train`, and
-    /// `base_anchor`, `base_distill` and `selection_margin` finite and ≥ 0.
+    /// `base_anchor`, `base_distill`, `selection_margin` and `replay_budget_mb` finite and ≥ 0.
     ///
     /// # Errors
     /// [`TravNetError::InvalidConfig`] naming the first bad field (in declaration order; a
@@ -289,6 +307,12 @@ impl OnlineConfig {
             "selection_margin",
             self.selection_margin,
             "must be finite and >= 0",
+        )?;
+        check(
+            self.replay_budget_mb.is_finite() && self.replay_budget_mb >= 0.0,
+            "replay_budget_mb",
+            self.replay_budget_mb,
+            "must be finite and >= 0 (0: no bound)",
         )?;
         Ok(())
     }
@@ -588,7 +612,11 @@ struct Worker {
 
 impl Worker {
     fn run(self, rx: Receiver<Msg>) {
-        let mut store = Replay::new(self.config.replay_capacity, self.config.train.seed);
+        let mut store = Replay::new(
+            self.config.replay_capacity,
+            (self.config.replay_budget_mb * 1e6) as usize,
+            self.config.train.seed,
+        );
         let mut fresh: BTreeSet<u64> = BTreeSet::new();
         // Ids first submitted since the last cycle: what a held-back model is checked on.
         let mut unseen: BTreeSet<u64> = BTreeSet::new();

@@ -7,8 +7,8 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::data::Sample;
 
-/// Samples kept for replay, at most `capacity` of them (`0`: all), plus the arrivals of the
-/// current cycle that were not kept.
+/// Samples kept for replay, at most `capacity` of them (`0`: all) and at most `budget` heap
+/// bytes (`0`: no bound), plus the arrivals of the current cycle that were not kept.
 ///
 /// A full set keeps a uniform random sample of every arrival so far (reservoir sampling,
 /// Vitter's algorithm R): the n-th arrival is kept with probability `capacity / n`, in place
@@ -16,8 +16,18 @@ use crate::data::Sample;
 /// or a changed sample whose id is not stored (its earlier version was dropped). Every arrival
 /// is trained on in the next cycle whether or not it is kept ([`Replay::end_cycle`] drops the
 /// others afterwards), and a changed sample whose id is stored replaces it in place.
+///
+/// When the kept samples outgrow the byte budget, kept samples drawn uniformly leave (to the
+/// current cycle's transient set) until they fit, and the capacity becomes the number left: a
+/// uniform subsample of a uniform sample is uniform, so the set stays a uniform sample of
+/// every arrival, only a smaller one. The capacity never grows back (it would then favour the
+/// newest arrivals), so a budget meant for many samples should be many samples large: one
+/// sample larger than the whole budget leaves a capacity of one.
 pub(crate) struct Replay {
     capacity: usize,
+    budget: usize,
+    /// Heap bytes of the kept samples.
+    kept_bytes: usize,
     kept: BTreeMap<u64, Sample>,
     /// Arrivals since the last cycle that are not (or no longer) kept.
     transient: BTreeMap<u64, Sample>,
@@ -37,9 +47,11 @@ pub(crate) struct Inserted {
 }
 
 impl Replay {
-    pub(crate) fn new(capacity: usize, seed: u64) -> Self {
+    pub(crate) fn new(capacity: usize, budget: usize, seed: u64) -> Self {
         Self {
             capacity,
+            budget,
+            kept_bytes: 0,
             kept: BTreeMap::new(),
             transient: BTreeMap::new(),
             ever: BTreeSet::new(),
@@ -59,7 +71,9 @@ impl Replay {
             };
         }
         if let Some(slot) = self.kept.get_mut(&id) {
+            self.kept_bytes = self.kept_bytes - slot.heap_bytes() + sample.heap_bytes();
             *slot = sample;
+            self.fit_budget();
         } else if let Some(slot) = self.transient.get_mut(&id) {
             *slot = sample;
         } else {
@@ -74,7 +88,7 @@ impl Replay {
     fn arrive(&mut self, id: u64, sample: Sample) {
         self.arrivals += 1;
         if self.capacity == 0 || self.kept.len() < self.capacity {
-            self.kept.insert(id, sample);
+            self.keep(id, sample);
             return;
         }
         let j = self.rng.random_range(0..self.arrivals);
@@ -84,12 +98,38 @@ impl Replay {
         }
         let victim = self.rng.random_range(0..self.kept.len());
         let victim_id = *self.kept.keys().nth(victim).unwrap_or(&id);
-        if let Some(old) = self.kept.remove(&victim_id) {
-            // Trained on at least once: an arrival of this cycle that loses its place stays
-            // until the cycle ends.
-            self.transient.insert(victim_id, old);
-        }
+        self.unkeep(victim_id);
+        self.keep(id, sample);
+    }
+
+    fn keep(&mut self, id: u64, sample: Sample) {
+        self.kept_bytes += sample.heap_bytes();
         self.kept.insert(id, sample);
+        self.fit_budget();
+    }
+
+    /// Moves a kept sample to the transient set: trained on at least once, or an arrival of
+    /// this cycle, it stays until the cycle ends.
+    fn unkeep(&mut self, id: u64) {
+        if let Some(old) = self.kept.remove(&id) {
+            self.kept_bytes -= old.heap_bytes();
+            self.transient.insert(id, old);
+        }
+    }
+
+    /// Drops uniformly drawn kept samples until the kept bytes fit the budget (one sample is
+    /// always kept); the capacity becomes the number left.
+    fn fit_budget(&mut self) {
+        if self.budget == 0 || self.kept_bytes <= self.budget {
+            return;
+        }
+        while self.kept_bytes > self.budget && self.kept.len() > 1 {
+            let victim = self.rng.random_range(0..self.kept.len());
+            if let Some(&id) = self.kept.keys().nth(victim) {
+                self.unkeep(id);
+            }
+        }
+        self.capacity = self.kept.len();
     }
 
     /// A sample of the next cycle by id.
@@ -117,6 +157,12 @@ impl Replay {
     /// Number of samples kept across cycles.
     pub(crate) fn kept(&self) -> usize {
         self.kept.len()
+    }
+
+    /// Heap bytes of the kept samples.
+    #[cfg(test)]
+    pub(crate) fn kept_bytes(&self) -> usize {
+        self.kept_bytes
     }
 
     /// Heap bytes of the samples held (kept and transient).
@@ -150,7 +196,7 @@ mod tests {
 
     #[test]
     fn an_unbounded_set_keeps_everything_and_replaces_changed_samples() {
-        let mut r = Replay::new(0, 1);
+        let mut r = Replay::new(0, 0, 1);
         for id in 0..50 {
             assert!(r.insert(id, sample(0.0), false).first_time);
         }
@@ -171,7 +217,7 @@ mod tests {
 
     #[test]
     fn a_full_set_trains_on_every_arrival_once_and_keeps_its_capacity() {
-        let mut r = Replay::new(10, 2);
+        let mut r = Replay::new(10, 0, 2);
         for id in 0..10 {
             r.insert(id, sample(0.0), false);
         }
@@ -187,18 +233,18 @@ mod tests {
         assert_eq!((r.len(), r.kept()), (10, 10));
     }
 
-    /// Algorithm R: after n arrivals each one is kept with probability capacity / n,
-    /// whatever its position in the stream.
-    #[test]
-    fn the_kept_set_is_a_uniform_sample_of_every_arrival() {
-        let (capacity, n, trials) = (20usize, 100u64, 2000);
+    /// After n arrivals (one a cycle) into the sets `make(trial)` gives, each arrival is kept
+    /// with probability `capacity / n`, whatever its position in the stream.
+    fn assert_uniform(make: impl Fn(u64) -> Replay, capacity: usize) {
+        let (n, trials) = (100u64, 2000);
         let mut hits = vec![0u32; n as usize];
         for t in 0..trials {
-            let mut r = Replay::new(capacity, t);
+            let mut r = make(t);
             for id in 0..n {
                 r.insert(id, sample(0.0), false);
                 r.end_cycle();
             }
+            assert_eq!(r.kept(), capacity);
             for (id, _) in r.samples() {
                 hits[id as usize] += 1;
             }
@@ -218,9 +264,60 @@ mod tests {
         assert!((first as f64 - second as f64).abs() < 0.05 * (first + second) as f64);
     }
 
+    /// Algorithm R: after n arrivals each one is kept with probability capacity / n.
+    #[test]
+    fn the_kept_set_is_a_uniform_sample_of_every_arrival() {
+        assert_uniform(|t| Replay::new(20, 0, t), 20);
+    }
+
+    /// A byte budget of 20 samples on an unbounded set (then on one of capacity 40) is a
+    /// capacity of 20, still uniform.
+    #[test]
+    fn a_byte_budget_keeps_a_smaller_uniform_sample() {
+        let bytes = sample(0.0).heap_bytes();
+        assert_uniform(|t| Replay::new(0, 20 * bytes, t), 20);
+        assert_uniform(|t| Replay::new(40, 20 * bytes + bytes / 2, t), 20);
+    }
+
+    /// Samples of random sizes (each under a quarter of the budget): the kept bytes are the
+    /// sum over the kept samples and stay within the budget; changed samples that grow count.
+    #[test]
+    fn the_kept_bytes_stay_within_the_budget() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let sized = |n: usize| Sample {
+            coords: vec![[0, 0, 0]; n],
+            features: vec![0.0; n],
+            n_features: 1,
+            labels: vec![1.0; n],
+            mask: vec![true; n],
+        };
+        let budget = 50_000;
+        let mut r = Replay::new(64, budget, 4);
+        for step in 0..600u64 {
+            let id = if step % 5 == 4 {
+                rng.random_range(0..step)
+            } else {
+                step
+            };
+            r.insert(id, sized(rng.random_range(1..600)), true);
+            let sum: usize = r.kept.values().map(Sample::heap_bytes).sum();
+            assert_eq!(r.kept_bytes(), sum);
+            assert!(
+                r.kept_bytes() <= budget || r.kept() == 1,
+                "{} bytes",
+                r.kept_bytes()
+            );
+            assert!(r.kept() <= 64);
+            if step % 7 == 6 {
+                r.end_cycle();
+            }
+        }
+        assert!(r.kept() > 1 && r.kept() < 64, "{}", r.kept());
+    }
+
     #[test]
     fn a_changed_sample_that_was_dropped_arrives_again() {
-        let mut r = Replay::new(1, 3);
+        let mut r = Replay::new(1, 0, 3);
         r.insert(1, sample(0.0), false);
         r.end_cycle();
         r.insert(2, sample(0.0), false);

@@ -31,6 +31,13 @@ pub struct TrainConfig {
     pub weight_decay: f32,
     /// Cubes per mini-batch.
     pub batch_size: usize,
+    /// Voxels per mini-batch, at most (not in the paper; `0`: no bound): a batch takes cubes
+    /// in order while it holds fewer than `batch_size` of them and the next one keeps it
+    /// within this many voxels (a batch always takes at least one cube). A training step's
+    /// memory (the activations kept for the backward pass) grows with its voxels, and a cube
+    /// of ground driven over for an hour holds several times the voxels of a fresh one.
+    #[serde(default)]
+    pub max_batch_voxels: usize,
     /// Maximum epochs of offline training.
     pub epochs: usize,
     /// Early stop when the epoch's training loss has not improved for this many epochs.
@@ -77,6 +84,7 @@ impl Default for TrainConfig {
             fine_tune_lr: 1e-4,
             weight_decay: 9e-4,
             batch_size: 64,
+            max_batch_voxels: 0,
             epochs: 150,
             patience: 2,
             weight_ntr: 2.0,
@@ -113,6 +121,33 @@ impl TrainConfig {
         check_train_config!(self);
         Ok(())
     }
+}
+
+/// Splits `order` into consecutive mini-batches of at most `batch_size` items whose sizes
+/// (`voxels(item)`) sum to at most `max_voxels` (`0`: no bound); an item larger than the bound
+/// is a batch of its own ([`TrainConfig::max_batch_voxels`]).
+pub(crate) fn bounded_batches(
+    order: &[usize],
+    voxels: impl Fn(usize) -> usize,
+    batch_size: usize,
+    max_voxels: usize,
+) -> Vec<&[usize]> {
+    let mut batches = Vec::new();
+    let (mut start, mut held) = (0, 0usize);
+    for (i, &item) in order.iter().enumerate() {
+        let n = voxels(item);
+        let full = i - start >= batch_size.max(1)
+            || (max_voxels > 0 && i > start && held.saturating_add(n) > max_voxels);
+        if full {
+            batches.push(&order[start..i]);
+            (start, held) = (i, 0);
+        }
+        held = held.saturating_add(n);
+    }
+    if start < order.len() {
+        batches.push(&order[start..]);
+    }
+    batches
 }
 
 /// A loss term's weight must be finite and ≥ 0 (`field` names it in the error).
@@ -736,7 +771,12 @@ impl Trainer {
             shuffle(&mut rest, &mut self.rng);
             first.extend(rest);
             let (mut sum, mut count) = (0.0, 0usize);
-            for chunk in first.chunks(self.config.batch_size) {
+            for chunk in bounded_batches(
+                &first,
+                |i| samples[i].len(),
+                self.config.batch_size,
+                self.config.max_batch_voxels,
+            ) {
                 if deadline.is_some_and(|d| Instant::now() >= d) {
                     report.timed_out = true;
                     if count > 0 {
@@ -995,4 +1035,53 @@ pub fn cross_validate(
         out.push(FoldReport { fold, scores, fit });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::bounded_batches;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// The batches against their definition: in order, none over `batch_size` items or (with
+    /// more than one item) over `max_voxels`, and each one as long as the bounds allow (the
+    /// next item would break one of them).
+    #[test]
+    fn voxel_bounded_batches_are_the_longest_that_fit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..500 {
+            let n = rng.random_range(0..40);
+            let sizes: Vec<usize> = (0..n).map(|_| rng.random_range(0..3000)).collect();
+            let order: Vec<usize> = (0..n).rev().collect();
+            let batch_size = rng.random_range(1..10);
+            let max_voxels = if rng.random_bool(0.2) {
+                0
+            } else {
+                rng.random_range(1..8000)
+            };
+            let batches = bounded_batches(&order, |i| sizes[i], batch_size, max_voxels);
+            let joined: Vec<usize> = batches.iter().flat_map(|b| b.iter().copied()).collect();
+            assert_eq!(joined, order);
+            for (k, b) in batches.iter().enumerate() {
+                assert!(!b.is_empty() && b.len() <= batch_size);
+                let sum: usize = b.iter().map(|&i| sizes[i]).sum();
+                assert!(max_voxels == 0 || b.len() == 1 || sum <= max_voxels);
+                if let Some(next) = batches.get(k + 1) {
+                    let grown = sum + sizes[next[0]];
+                    assert!(
+                        b.len() == batch_size || (max_voxels > 0 && grown > max_voxels),
+                        "batch {k} could take the next item: {b:?} {sizes:?}"
+                    );
+                }
+            }
+        }
+        // Without a voxel bound: plain chunks.
+        let order: Vec<usize> = (0..10).collect();
+        let plain: Vec<Vec<usize>> = order.chunks(4).map(<[usize]>::to_vec).collect();
+        let bounded: Vec<Vec<usize>> = bounded_batches(&order, |_| 1_000_000, 4, 0)
+            .into_iter()
+            .map(<[usize]>::to_vec)
+            .collect();
+        assert_eq!(bounded, plain);
+    }
 }

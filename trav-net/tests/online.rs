@@ -36,6 +36,7 @@ fn config(strategy: &str, k: usize) -> OnlineConfig {
         selection: ModelSelection::Latest,
         selection_margin: 0.0,
         replay_capacity: 0,
+        replay_budget_mb: 0.0,
     }
 }
 
@@ -132,6 +133,32 @@ fn a_full_replay_set_stays_at_its_capacity_and_trains_on_every_arrival() {
         assert_eq!(last.replay_bytes, bytes_of(last.samples));
         kept = last.replay_kept;
         assert_eq!(kept, (6 * (c as usize + 1)).min(8));
+    }
+    learner.shutdown().unwrap();
+}
+
+/// A byte budget below the capacity: the learner keeps what fits (five cubes), still trains
+/// on every arrival.
+#[test]
+fn a_replay_budget_in_bytes_keeps_what_fits() {
+    let device = default_cpu_device();
+    let bytes = synthetic_sample(0, 6).heap_bytes();
+    let cfg = OnlineConfig {
+        replay_capacity: 8,
+        replay_budget_mb: (5 * bytes) as f64 / 1e6,
+        ..config("bm0-ca1", 1)
+    };
+    let learner = OnlineLearner::spawn(cfg, names(), None, &device).unwrap();
+    let mut kept = 0;
+    for c in 0..3u64 {
+        learner.submit(submission(6 * c..6 * c + 6, false)).unwrap();
+        assert!(learner.wait_for_cycles(c as usize + 1, Duration::from_secs(60)));
+        let r = learner.poll();
+        let last = r.last().unwrap();
+        assert!(last.error.is_none(), "{:?}", last.error);
+        assert_eq!(last.samples, kept + 6, "cycle {c}");
+        kept = last.replay_kept;
+        assert_eq!(kept, 5, "cycle {c}");
     }
     learner.shutdown().unwrap();
 }
