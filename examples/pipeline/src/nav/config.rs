@@ -93,7 +93,9 @@ pub struct NavConfig {
     /// takes its p̄ to the costmap's `lethal_threshold` λ or below, so a factor at or below λ
     /// (0.3) is the geometric baseline. 1 turns it off; in `(0, 1]`. Default 0.4, the best of
     /// 1, 0.8, 0.6, 0.5 and 0.4 on `bench nav` (63 goals on 9 held-out scenes: collisions a
-    /// goal 0.56 at 1, 0.14 at 0.4, goals reached 59 and 61; docs/measurements.md §17.1).
+    /// goal 0.56 at 1, 0.14 at 0.4, goals reached 59 and 61; over the models of three training
+    /// seeds 0.43 and 0.17 collisions a goal, 180 and 170 of 189 goals reached, one model
+    /// losing 8 vegetation-blocked goals; docs/measurements.md §17.1).
     pub learned_band_factor: f32,
     /// Lidar columns per sweep while navigating (`None`: the run's).
     pub lidar_columns: Option<usize>,
