@@ -91,11 +91,10 @@ pub struct NavConfig {
     /// ground, so the planner goes around it where a detour is cheap and misjudged objects
     /// (logs rated traversable) are met less often. A column becomes lethal where the factor
     /// takes its p̄ to the costmap's `lethal_threshold` λ or below, so a factor at or below λ
-    /// (0.3) is the geometric baseline. 1 turns it off; in `(0, 1]`. Default 0.4, the best of
-    /// 1, 0.8, 0.6, 0.5 and 0.4 on `bench nav` (63 goals on 9 held-out scenes: collisions a
-    /// goal 0.56 at 1, 0.14 at 0.4, goals reached 59 and 61; over the models of three training
-    /// seeds 0.43 and 0.17 collisions a goal, 180 and 170 of 189 goals reached, one model
-    /// losing 8 vegetation-blocked goals; docs/measurements.md §17.1).
+    /// (0.3) is the geometric baseline. 1 turns it off; in `(0, 1]`. Default 0.6: over the
+    /// models of three training seeds on `bench nav` (63 goals on 9 held-out scenes each) it
+    /// reached 186 of 189 goals with 0.24 collisions with rigid objects a goal, against 180
+    /// and 0.38 at 1 and 170 and 0.17 at 0.4 (docs/measurements.md §17.1).
     pub learned_band_factor: f32,
     /// Lidar columns per sweep while navigating (`None`: the run's).
     pub lidar_columns: Option<usize>,
@@ -152,7 +151,7 @@ impl Default for NavConfig {
             geofence_margin_m: 0.9,
             bump_memory: true,
             bump_radius_m: 1.0,
-            learned_band_factor: 0.4,
+            learned_band_factor: 0.6,
             lidar_columns: Some(600),
             drift: false,
             learned: true,
